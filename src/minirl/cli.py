@@ -1,0 +1,111 @@
+"""The `minirl` command line.
+
+    minirl train ALGO [--env ID] [--seed N] [--episodes N] [--total-steps N] [--run-dir DIR]
+                      [--resume] [--<any Config field> VALUE]
+    minirl evaluate RUN_DIR [--episodes N] [--seed N]
+    minirl algorithms
+
+Bad input (an unknown algorithm, option or value, a wrong environment, a corrupt file) prints one
+line, ``minirl: error: ...``, and exits with status 2 before anything is written.
+"""
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from minirl import algorithms
+from minirl.config import config_from_dict, field_docs, field_types, parse_value
+from minirl.errors import Diverged, UserError
+
+# Short spellings of common fields: `--env` for `--env-id`.
+ALIASES = {"env_id": ["--env"]}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but its errors are one line and raise `UserError` (exit 2 through main)."""
+
+    def error(self, message):
+        raise UserError(message)
+
+
+def _train_parser(algo: str, config_cls) -> argparse.ArgumentParser:
+    parser = _Parser(prog=f"minirl train {algo}",
+                     description=(config_cls.__doc__ or "").strip().splitlines()[0])
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in the run directory from its last checkpoint")
+    docs = field_docs(config_cls)
+    kinds = field_types(config_cls)
+    for f in dataclasses.fields(config_cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        flags = [f"--{f.name.replace('_', '-')}", *ALIASES.get(f.name, [])]
+        if f.name.replace("_", "-") != f.name:
+            flags.append(f"--{f.name}")
+        metavar = kinds[f.name].__name__.upper()
+        parser.add_argument(*flags, dest=f.name, default=None, metavar=metavar,
+                            help=f"{docs.get(f.name, '')} (default: {default})")
+    return parser
+
+
+def train_command(argv: list[str]) -> int:
+    if not argv or argv[0].startswith("-"):
+        names = ", ".join(algorithms.MODULES)
+        if argv and argv[0] in ("-h", "--help"):
+            print(f"usage: minirl train ALGO [options]; ALGO is one of: {names}\n"
+                  "       minirl train ALGO --help lists ALGO's hyperparameters")
+            return 0
+        raise UserError(f"train needs an algorithm: one of {names}")
+    algo, rest = argv[0], argv[1:]
+    module = algorithms.get(algo)
+    parser = _train_parser(algo, module.Config)
+    args = parser.parse_args(rest)
+    kinds = field_types(module.Config)
+    values = {name: parse_value(name, text, kinds[name])
+              for name, text in vars(args).items() if name != "resume" and text is not None}
+    config = config_from_dict(module.Config, values)
+    run_dir = module.train(config, resume=args.resume)
+    print(run_dir)
+    return 0
+
+
+def evaluate_command(argv: list[str]) -> int:
+    from minirl.evaluation import evaluate_run
+
+    parser = _Parser(prog="minirl evaluate",
+                     description="Evaluate a run's policy deterministically; writes eval.json.")
+    parser.add_argument("run_dir", help="a run directory written by minirl train")
+    parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes (default 100)")
+    parser.add_argument("--seed", type=int, default=1000,
+                        help="episode i is reset with seed SEED + i (default 1000)")
+    args = parser.parse_args(argv)
+    if args.episodes <= 0:
+        raise UserError(f"--episodes must be positive, got {args.episodes}")
+    result = evaluate_run(args.run_dir, episodes=args.episodes, seed=args.seed)
+    print(f"{result['algo']} on {result['env_id']}: {result['mean']:.1f} ± {result['std']:.1f} "
+          f"over {result['episodes']} episodes (seeds {args.seed}..{args.seed + args.episodes - 1})")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = {"train": train_command, "evaluate": evaluate_command}
+    try:
+        if not argv or argv[0] in ("-h", "--help"):
+            print(__doc__.strip())
+            return 0
+        if argv[0] == "algorithms":
+            print(json.dumps(list(algorithms.MODULES)))
+            return 0
+        if argv[0] not in commands:
+            raise UserError(f"unknown command {argv[0]!r}; use train, evaluate or algorithms")
+        return commands[argv[0]](argv[1:])
+    except UserError as exc:
+        print(f"minirl: error: {exc}", file=sys.stderr)
+        return 2
+    except Diverged as exc:
+        print(f"minirl: diverged: {exc}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

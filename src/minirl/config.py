@@ -1,0 +1,127 @@
+"""`RunConfig`, the fields every agent's `Config` shares, and the helpers that read them.
+
+An agent's `Config` is a dataclass that extends `RunConfig`. Each field is followed by a one-line
+docstring; `field_docs` reads those strings from the source, so they serve both the reader of the
+agent file and `minirl train ALGO --help`.
+"""
+
+import ast
+import dataclasses
+import inspect
+import math
+import textwrap
+import types
+import typing
+from dataclasses import dataclass
+
+from minirl.errors import UserError, require
+
+# Fields that may change when a run is resumed: they set how long to train, not what is trained.
+RESUMABLE_FIELDS = frozenset({"episodes", "total_steps", "run_dir", "checkpoint_every", "torch_threads"})
+
+
+@dataclass
+class RunConfig:
+    """What every training run needs, whatever the algorithm."""
+
+    env_id: str = "BipedalWalker-v3"
+    """Gymnasium environment id; any environment with a Box action space."""
+    seed: int = 0
+    """Seed of every random number generator and of the training episodes."""
+    episodes: int = 500
+    """Training budget in episodes (the report trains every agent for 500)."""
+    total_steps: int | None = None
+    """Optional budget in environment steps; training stops at whichever budget ends first."""
+    run_dir: str | None = None
+    """Where the run is written; default runs/<env_id>/<algo>/seed<seed>."""
+    checkpoint_every: int = 10
+    """Write a resumable checkpoint every this many episodes."""
+    device: str = "cpu"
+    """Torch device for the networks ("cpu" or "cuda")."""
+    torch_threads: int = 1
+    """Torch intra-op threads; one per run lets two runs share a 2-core machine."""
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float):
+                require(math.isfinite(value), f"{f.name} must be a finite number, got {value}")
+        require(self.episodes > 0, f"episodes must be positive, got {self.episodes}")
+        require(
+            self.total_steps is None or self.total_steps > 0,
+            f"total_steps must be positive, got {self.total_steps}",
+        )
+        require(self.checkpoint_every > 0, "checkpoint_every must be positive")
+        require(self.torch_threads > 0, "torch_threads must be positive")
+        require(self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
+                f"device must be 'cpu' or 'cuda', got {self.device!r}")
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Map each dataclass field of `cls` (and its bases) to the docstring written under it."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        body = tree.body[0].body
+        for node, after in zip(body, body[1:], strict=False):
+            if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                    and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
+                    and isinstance(after.value.value, str)):
+                docs[node.target.id] = after.value.value.strip()
+    return docs
+
+
+def field_types(cls: type) -> dict[str, type]:
+    """Map each field to the plain type a command-line value is parsed as (Optional stripped)."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+            hint = next(a for a in typing.get_args(hint) if a is not type(None))
+        out[f.name] = hint
+    return out
+
+
+def parse_value(name: str, text: str, kind: type):
+    """Parse one command-line value for field `name`, or raise a one-line `UserError`."""
+    try:
+        if kind is bool:
+            lowered = text.lower()
+            if lowered in ("1", "true", "yes", "on"):
+                return True
+            if lowered in ("0", "false", "no", "off"):
+                return False
+            raise ValueError
+        if kind is int:
+            return int(text)
+        if kind is float:
+            return float(text)
+        return kind(text)
+    except ValueError:
+        raise UserError(f"--{name.replace('_', '-')} expects {kind.__name__}, got {text!r}") from None
+
+
+def config_from_dict(cls: type, values: dict) -> RunConfig:
+    """Build `cls(**values)`, turning unknown or ill-typed fields into a `UserError`."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - known)
+    require(not unknown, f"unknown hyperparameter(s) for {cls.__module__}: {', '.join(unknown)}")
+    kinds = field_types(cls)
+    for name, value in values.items():
+        kind = kinds[name]
+        if value is None:
+            continue
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            values[name] = float(value)
+        elif not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise UserError(f"{name} expects {kind.__name__}, got {value!r}")
+    return cls(**values)
+
+
+def config_differences(old: dict, new: dict) -> list[str]:
+    """The fields, other than the budget ones, on which two config dicts disagree."""
+    keys = (set(old) | set(new)) - RESUMABLE_FIELDS
+    return sorted(k for k in keys if old.get(k) != new.get(k))

@@ -1,0 +1,55 @@
+"""Making and seeding environments.
+
+Every agent talks to Gymnasium through `make_env`, so an unknown id or an environment without a
+continuous (Box) action space is refused in one place with one clear line.
+"""
+
+import random
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from minirl.errors import UserError
+
+DEFAULT_ENV_ID = "BipedalWalker-v3"
+SOLVED_RETURN = {"BipedalWalker-v3": 300.0, "BipedalWalkerHardcore-v3": 300.0}
+
+
+def make_env(env_id: str = DEFAULT_ENV_ID, render_mode: str | None = None, **kwargs) -> gym.Env:
+    """Create a Gymnasium environment, refusing ids that do not exist or lack a Box action space."""
+    try:
+        env = gym.make(env_id, render_mode=render_mode, **kwargs)
+    except gym.error.Error as exc:  # NameNotFound, VersionNotFound, DependencyNotInstalled, ...
+        raise UserError(f"cannot make environment {env_id!r}: {exc}") from None
+    if not isinstance(env.action_space, gym.spaces.Box):
+        env.close()
+        raise UserError(
+            f"environment {env_id!r} has a {type(env.action_space).__name__} action space; "
+            "minirl's agents need a continuous (Box) one"
+        )
+    if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
+        env.close()
+        raise UserError(f"environment {env_id!r} needs a flat Box observation space")
+    return env
+
+
+def space_dims(env: gym.Env) -> tuple[int, int]:
+    """(observation size, action size) of a flat Box environment."""
+    return env.observation_space.shape[0], env.action_space.shape[0]
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python's, NumPy's and torch's global generators (the env is seeded at each reset)."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def episode_seed(base_seed: int, episode: int) -> int:
+    """The reset seed of training episode `episode` of a run with seed `base_seed`.
+
+    Derived with NumPy's SeedSequence so that runs with neighbouring seeds do not share episodes,
+    and so that a resumed run replays exactly the episodes the uninterrupted one would have.
+    """
+    return int(np.random.SeedSequence([base_seed, episode]).generate_state(1)[0])

@@ -1,0 +1,22 @@
+"""The one exception type that the command line turns into a single line and exit code 2."""
+
+
+class UserError(Exception):
+    """Bad input from the user: an unknown algorithm, a bad value, a corrupt file.
+
+    The CLI prints ``minirl: error: <message>`` and exits with status 2, writing nothing.
+    """
+
+
+def require(condition: bool, message: str) -> None:
+    """Raise `UserError(message)` unless `condition` holds (used to validate configs)."""
+    if not condition:
+        raise UserError(message)
+
+
+class Diverged(Exception):
+    """A loss or a parameter became NaN or infinite; the last good checkpoint is kept."""
+
+
+class Interrupted(Exception):
+    """Ctrl-C (SIGINT) arrived; raised at the next safe point between two environment steps."""

@@ -1,0 +1,82 @@
+"""Deterministic evaluation: the protocol behind every number in the book's results tables.
+
+Each of the N evaluation episodes is reset from its own seed (`seed + i`), and the policy acts
+without exploration noise, so the same weights and the same seed always give the same returns.
+The report evaluates every agent this way over 100 episodes.
+"""
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from minirl import algorithms, rundir
+from minirl.checkpoint import load_weights
+from minirl.config import config_from_dict
+from minirl.envs import make_env
+from minirl.provenance import provenance
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def torch_policy(act: Callable[[torch.Tensor], torch.Tensor], device: str = "cpu") -> Policy:
+    """Wrap `act` (a batch of observations -> a batch of actions) as a NumPy one-observation policy."""
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> np.ndarray:
+        batch = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
+        return act(batch).squeeze(0).cpu().numpy()
+
+    return policy
+
+
+def evaluate(policy: Policy, env_id: str, episodes: int = 100, seed: int = 0,
+             progress: bool = True) -> dict:
+    """Run `episodes` episodes of `policy`, episode i reset with seed `seed + i`.
+
+    Returns ``{"env_id", "episodes", "seed", "returns", "lengths", "mean", "std"}``; `std` is the
+    population standard deviation of the episode returns. A stochastic policy (the random
+    baseline) draws from torch's global generator, which is seeded here with `seed`.
+    """
+    env = make_env(env_id)
+    torch.manual_seed(seed)
+    returns, lengths = [], []
+    bar = tqdm(range(episodes), desc=f"evaluate {env_id}", unit="ep", disable=None if progress else True)
+    for i in bar:
+        obs, _ = env.reset(seed=seed + i)
+        total, length, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total += float(reward)
+            length += 1
+            done = terminated or truncated
+        returns.append(total)
+        lengths.append(length)
+        bar.set_postfix(ret=f"{total:.1f}", mean=f"{np.mean(returns):.1f}", refresh=False)
+    env.close()
+    return {"env_id": env_id, "episodes": episodes, "seed": seed, "returns": returns,
+            "lengths": lengths, "mean": float(np.mean(returns)), "std": float(np.std(returns))}
+
+
+def load_run_policy(path) -> tuple[str, object, Policy]:
+    """(algo, config, policy) of the run directory at `path`, its weights loaded without pickle."""
+    run = rundir.RunDir(path)
+    record = run.read_config()
+    module = algorithms.get(record["algo"])
+    config = config_from_dict(module.Config, dict(record["config"]))
+    weights_file = run.file(rundir.WEIGHTS)
+    weights = load_weights(weights_file) if weights_file.exists() else {}
+    env = make_env(config.env_id)
+    policy = module.load_policy(config, weights, env)
+    env.close()
+    return record["algo"], config, policy
+
+
+def evaluate_run(path, episodes: int = 100, seed: int = 1000, progress: bool = True) -> dict:
+    """Evaluate the policy of a run directory and write its eval.json."""
+    algo, config, policy = load_run_policy(path)
+    result = evaluate(policy, config.env_id, episodes=episodes, seed=seed, progress=progress)
+    result = {"algo": algo, **result, "provenance": provenance()}
+    rundir.RunDir(path).write_eval(result)
+    return result

@@ -1,0 +1,68 @@
+"""The replay buffer of the off-policy agents (DDPG, TD3, SAC).
+
+All transitions live in one preallocated [capacity, width] float32 matrix, one row per
+transition laid out as [obs | action | reward | next_obs | terminated]. Adding writes one row;
+sampling gathers a whole batch with one indexing operation, no Python loop. On the CPU the matrix
+is a NumPy array and torch reads it through a zero-copy view.
+
+Only `terminated` is stored, not `truncated`: a time-limit cut is not a real end of the episode,
+so its next state is bootstrapped like any other (Gymnasium 1.x separates the two flags).
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+
+class Batch(NamedTuple):
+    obs: torch.Tensor  # [B, obs_dim]
+    actions: torch.Tensor  # [B, act_dim]
+    rewards: torch.Tensor  # [B]
+    next_obs: torch.Tensor  # [B, obs_dim]
+    terminated: torch.Tensor  # [B], 1.0 where the episode really ended (no bootstrap)
+
+
+class ReplayBuffer:
+    """A ring buffer of `capacity` transitions; the oldest is overwritten when it is full."""
+
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int, device: str = "cpu"):
+        self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
+        self.width = 2 * obs_dim + act_dim + 2
+        self.device = torch.device(device)
+        self._rows = np.zeros((capacity, self.width), dtype=np.float32)
+        self._storage = torch.from_numpy(self._rows)  # shares memory with _rows
+        if self.device.type != "cpu":
+            self._storage = self._storage.to(self.device)
+        self.size = 0
+        self._next = 0  # row the next transition is written to
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
+        row = np.concatenate([obs, action, [reward], next_obs, [float(terminated)]], dtype=np.float32)
+        if self.device.type == "cpu":
+            self._rows[self._next] = row
+        else:
+            self._storage[self._next] = torch.from_numpy(row).to(self.device)
+        self._next = (self._next + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int) -> Batch:
+        """A uniform random batch (with replacement), drawn from torch's seeded generator."""
+        index = torch.randint(0, self.size, (batch_size,), device=self.device)
+        rows = self._storage[index]
+        o, a = self.obs_dim, self.act_dim
+        return Batch(rows[:, :o], rows[:, o:o + a], rows[:, o + a], rows[:, o + a + 1:2 * o + a + 1],
+                     rows[:, -1])
+
+    def state_dict(self) -> dict:
+        return {"rows": self._storage[:self.size].cpu().clone(), "size": self.size, "next": self._next}
+
+    def load_state_dict(self, state: dict) -> None:
+        rows = state["rows"]
+        if rows.shape[1] != self.width or rows.shape[0] > self.capacity:
+            raise ValueError(f"replay rows of shape {tuple(rows.shape)} do not fit this buffer")
+        self._storage[: rows.shape[0]] = rows.to(self.device)
+        self.size, self._next = int(state["size"]), int(state["next"])

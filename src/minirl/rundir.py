@@ -1,0 +1,131 @@
+"""The run directory: everything one training run leaves behind.
+
+    runs/<env_id>/<algo>/seed<N>/
+        config.json             the algorithm, every hyperparameter, and provenance
+        metrics.csv             one row per training episode, flushed as the episode ends
+        eval.json               the deterministic evaluation: episodes, seed, returns, mean, std
+        policy.safetensors      the policy's weights
+        checkpoint.safetensors  everything needed to resume (not committed to results/)
+"""
+
+import csv
+import json
+import math
+from pathlib import Path
+
+from minirl.checkpoint import atomic_write
+from minirl.errors import UserError
+
+CONFIG = "config.json"
+METRICS = "metrics.csv"
+EVAL = "eval.json"
+WEIGHTS = "policy.safetensors"
+CHECKPOINT = "checkpoint.safetensors"
+
+METRIC_COLUMNS = ("episode", "env_steps", "return", "length", "wall_seconds")
+
+
+def default_run_dir(env_id: str, algo: str, seed: int) -> Path:
+    return Path("runs") / env_id / algo / f"seed{seed}"
+
+
+def write_json(path: Path, data) -> None:
+    """Write `data` as indented JSON, atomically."""
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def read_json(path: Path):
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path} does not exist") from None
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{path} is not readable JSON: {exc}") from None
+
+
+class RunDir:
+    """A run directory on disk; see the module docstring for its files."""
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+    def exists(self) -> bool:
+        return self.file(CONFIG).exists()
+
+    def read_config(self) -> dict:
+        """The `{"algo", "config", "provenance"}` record written when the run started."""
+        if not self.path.is_dir():
+            raise UserError(f"{self.path} is not a run directory")
+        record = read_json(self.file(CONFIG))
+        if not isinstance(record, dict) or not {"algo", "config"} <= set(record):
+            raise UserError(f"{self.file(CONFIG)} is not a minirl run config")
+        return record
+
+    def write_config(self, record: dict) -> None:
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_json(self.file(CONFIG), record)
+
+    # --- metrics.csv -------------------------------------------------------------------------
+    def read_metrics(self) -> list[dict]:
+        if not self.file(METRICS).exists():
+            return []
+        with open(self.file(METRICS), newline="") as handle:
+            return list(csv.DictReader(handle))
+
+    def open_metrics(self, columns: list[str], keep_episodes: int) -> "MetricsWriter":
+        """Open metrics.csv for appending, first cutting it to its first `keep_episodes` rows.
+
+        Rows past the last checkpoint belong to episodes that a resumed run replays, so they are
+        dropped rather than duplicated; the file is rewritten atomically.
+        """
+        rows = self.read_metrics()[:keep_episodes]
+        if len(rows) < keep_episodes:
+            raise UserError(
+                f"{self.file(METRICS)} has {len(rows)} rows but the checkpoint has {keep_episodes} "
+                "episodes; the run directory is inconsistent"
+            )
+
+        def rewrite(tmp):
+            with open(tmp, "w", newline="") as handle:
+                writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
+                writer.writeheader()
+                writer.writerows(rows)
+
+        atomic_write(self.file(METRICS), rewrite)
+        return MetricsWriter(self.file(METRICS), columns)
+
+    # --- eval.json ---------------------------------------------------------------------------
+    def write_eval(self, result: dict) -> None:
+        write_json(self.file(EVAL), result)
+
+    def read_eval(self) -> dict:
+        return read_json(self.file(EVAL))
+
+
+class MetricsWriter:
+    """Appends one CSV row per episode and flushes it, so a killed run keeps every finished row."""
+
+    def __init__(self, path: Path, columns: list[str]):
+        self.columns = list(columns)
+        self._handle = open(path, "a", newline="")  # noqa: SIM115 (closed in close())
+        self._writer = csv.DictWriter(self._handle, fieldnames=self.columns)
+
+    def append(self, row: dict) -> None:
+        missing = set(self.columns) - set(row)
+        if missing:
+            raise ValueError(f"metrics row lacks {sorted(missing)}")
+        self._writer.writerow({k: _format(row[k]) for k in self.columns})
+        self._handle.flush()
+
+    def close(self) -> None:
+        self._handle.close()
+
+
+def _format(value):
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else str(value)
+    return value
