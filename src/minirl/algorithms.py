@@ -12,6 +12,8 @@ from minirl.errors import UserError
 
 MODULES = {
     "random": "minirl.random_agent",
+    "ddpg": "minirl.ddpg",
+    "td3": "minirl.td3",
     "sac": "minirl.sac",
 }
 

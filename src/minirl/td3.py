@@ -1,0 +1,198 @@
+"""Twin Delayed DDPG (TD3): DDPG with three fixes for overestimated Q-values.
+
+Fujimoto, van Hoof and Meger, "Addressing Function Approximation Error in Actor-Critic Methods"
+(ICML 2018). The three ideas, each marked "TD3 idea" below:
+1. clipped double Q-learning: twin critics, and the target takes the smaller of their estimates;
+2. delayed policy updates: actor and targets change once every `policy_delay` critic updates;
+3. target policy smoothing: clipped Gaussian noise on the target action.
+The report's TD3 (its Section 3.2 and Table 3) keeps DDPG's exploration schedule and rates;
+the smoothing noise (0.2, clipped at 0.5) is the TD3 paper's.
+
+Read top to bottom: Config -> networks -> losses -> update -> training loop, the skeleton of
+ddpg.py; `diff ddpg.py td3.py` shows exactly the three ideas.
+"""
+
+import copy
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from minirl.config import RunConfig
+from minirl.envs import space_dims
+from minirl.errors import require
+from minirl.evaluation import torch_policy
+from minirl.nets import CriticEnsemble, adam, frozen, mlp, polyak_update
+from minirl.replay import Batch, ReplayBuffer
+from minirl.training import TrainingRun
+
+
+# ANCHOR: config
+@dataclass
+class Config(RunConfig):
+    """TD3 hyperparameters; the defaults are the report's (its Table 3) and the TD3 paper's."""
+
+    actor_lr: float = 1e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the twin critics."""
+    batch_size: int = 128
+    """Transitions per gradient step."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.05
+    """Polyak rate of the target networks: target <- (1 - tau) target + tau online."""
+    buffer_size: int = 200_000
+    """Replay buffer capacity in transitions."""
+    learning_starts: int = 1000
+    """Uniform random actions, and no gradient steps, until this many environment steps."""
+    exploration_noise: float = 0.3
+    """Standard deviation of the Gaussian noise added to the actor's action (in episode 1)."""
+    noise_decay: float = 0.99
+    """The noise standard deviation is multiplied by this after every episode."""
+    policy_noise: float = 0.2
+    """TD3 idea 3: standard deviation of the smoothing noise on the target action."""
+    noise_clip: float = 0.5
+    """TD3 idea 3: the smoothing noise is clipped to [-noise_clip, noise_clip]."""
+    policy_delay: int = 2
+    """TD3 idea 2: critic updates per actor (and target network) update."""
+    hidden_size: int = 256
+    """Units in each hidden layer of actor and critic."""
+    hidden_layers: int = 2
+    """Hidden layers of actor and critic."""
+
+    def __post_init__(self):
+        super().__post_init__()
+        require(0 < self.gamma <= 1, f"gamma must be in (0, 1], got {self.gamma}")
+        require(0 < self.tau <= 1, f"tau must be in (0, 1], got {self.tau}")
+        require(0 < self.noise_decay <= 1, f"noise_decay must be in (0, 1], got {self.noise_decay}")
+        require(self.exploration_noise >= 0, "exploration_noise must be non-negative")
+        require(self.policy_noise >= 0 and self.noise_clip >= 0, "policy_noise and noise_clip must be non-negative")
+        for name in ("actor_lr", "critic_lr"):
+            require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("batch_size", "buffer_size", "learning_starts", "hidden_size", "hidden_layers",
+                     "policy_delay"):
+            require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
+# ANCHOR_END: config
+
+
+# ANCHOR: networks
+class Actor(nn.Module):
+    """mu(s): a deterministic action, squashed by tanh into the action bounds."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], low, high):
+        super().__init__()
+        self.net = mlp(obs_dim, hidden, act_dim)
+        self.register_buffer("scale", torch.as_tensor((high - low) / 2, dtype=torch.float32))
+        self.register_buffer("center", torch.as_tensor((high + low) / 2, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.center + self.scale * torch.tanh(self.net(obs))
+# ANCHOR_END: networks
+
+
+# ANCHOR: losses
+def smoothed_target_action(actor_target: Actor, next_obs: torch.Tensor, policy_noise: float,
+                           noise_clip: float) -> torch.Tensor:
+    """TD3 idea 3: a' = clip(mu'(s') + clip(eps, -c, c), low, high), eps ~ N(0, sigma^2)."""
+    action = actor_target(next_obs)
+    noise = (torch.randn_like(action) * policy_noise).clamp(-noise_clip, noise_clip)
+    low, high = actor_target.center - actor_target.scale, actor_target.center + actor_target.scale
+    return (action + noise * actor_target.scale).clamp(low, high)
+
+
+def td_target(batch: Batch, actor_target: Actor, critic_target: CriticEnsemble,
+              gamma: float, policy_noise: float, noise_clip: float) -> torch.Tensor:
+    """y = r + gamma (1 - terminated) min_i Q'_i(s', a'), a' the smoothed target action.
+
+    Only a real termination (the walker fell) stops the bootstrap; a time-limit truncation does not.
+    """
+    with torch.no_grad():
+        next_actions = smoothed_target_action(actor_target, batch.next_obs, policy_noise, noise_clip)
+        # TD3 idea 1: the smaller of the twin estimates counters overestimation.
+        next_q = critic_target(batch.next_obs, next_actions).min(dim=0).values
+        return batch.rewards + gamma * (1.0 - batch.terminated) * next_q
+
+
+def critic_loss(batch: Batch, critic: CriticEnsemble, target: torch.Tensor) -> torch.Tensor:
+    """Sum over the twin critics of their mean squared error to the shared target."""
+    q = critic(batch.obs, batch.actions)  # [2, B]
+    return (q - target).pow(2).mean(dim=1).sum()
+
+
+def actor_loss(batch: Batch, actor: Actor, critic: CriticEnsemble) -> torch.Tensor:
+    """-E[Q_1(s, mu(s))]: the deterministic policy gradient through the first critic only."""
+    with frozen(critic):
+        return -critic(batch.obs, actor(batch.obs))[0].mean()
+# ANCHOR_END: losses
+
+
+def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+
+
+# ANCHOR: train
+def train(config: Config, resume: bool = False):
+    """Train TD3 on `config.env_id`; returns the run directory."""
+    with TrainingRun("td3", config, resume) as run:
+        env = run.env
+        obs_dim, act_dim = space_dims(env)
+        device = torch.device(config.device)
+        hidden = (config.hidden_size,) * config.hidden_layers
+        low, high = env.action_space.low, env.action_space.high
+        actor = Actor(obs_dim, act_dim, hidden, low, high).to(device)
+        actor_target = copy.deepcopy(actor).requires_grad_(False)
+        critic = CriticEnsemble(obs_dim, act_dim, hidden, n=2).to(device)  # TD3 idea 1
+        critic_target = copy.deepcopy(critic).requires_grad_(False)
+        actor_optimizer = adam(actor.parameters(), config.actor_lr)
+        critic_optimizer = adam(critic.parameters(), config.critic_lr)
+        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, device=config.device)
+        run.start(extra_metrics=("noise_std",), actor=actor, actor_target=actor_target,
+                  critic=critic, critic_target=critic_target, actor_optimizer=actor_optimizer,
+                  critic_optimizer=critic_optimizer, buffer=buffer)
+
+        while run.next_episode():
+            obs, _ = env.reset(seed=run.episode_seed())
+            noise_std = config.exploration_noise * config.noise_decay ** run.episode
+            episode_return, length, done = 0.0, 0, False
+            while not done:
+                if run.env_steps < config.learning_starts:  # fill the buffer with random actions
+                    action = actor.center + actor.scale * (2 * torch.rand(act_dim) - 1)
+                else:
+                    with torch.no_grad():  # explore: the actor's action plus Gaussian noise
+                        action = actor(torch.as_tensor(obs, device=device).unsqueeze(0)).squeeze(0)
+                    action = action + noise_std * actor.scale * torch.randn_like(action)
+                action = action.clamp(actor.center - actor.scale, actor.center + actor.scale)
+                action = action.cpu().numpy()
+                next_obs, reward, terminated, truncated, _ = env.step(action)
+                buffer.add(obs, action, reward, next_obs, terminated)
+                obs = next_obs
+                episode_return += float(reward)
+                length += 1
+                done = terminated or truncated
+
+                if run.env_steps >= config.learning_starts:
+                    batch = buffer.sample(config.batch_size)
+                    target = td_target(batch, actor_target, critic_target, config.gamma,
+                                       config.policy_noise, config.noise_clip)
+                    _step(critic_optimizer, critic_loss(batch, critic, target))
+                    # TD3 idea 2: the actor and the targets follow every policy_delay-th update.
+                    if (run.env_steps - config.learning_starts) % config.policy_delay == 0:
+                        _step(actor_optimizer, actor_loss(batch, actor, critic))
+                        polyak_update(critic_target, critic, config.tau)
+                        polyak_update(actor_target, actor, config.tau)
+                run.count_step()
+            run.end_episode(episode_return, length, noise_std=noise_std)
+        return run.finish(actor)
+# ANCHOR_END: train
+
+
+def load_policy(config: Config, weights: dict, env):
+    """The deterministic policy mu(s) of trained weights, for evaluation (no noise)."""
+    obs_dim, act_dim = space_dims(env)
+    hidden = (config.hidden_size,) * config.hidden_layers
+    actor = Actor(obs_dim, act_dim, hidden, env.action_space.low, env.action_space.high)
+    actor.load_state_dict(weights)
+    return torch_policy(actor.eval())
