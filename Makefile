@@ -1,0 +1,49 @@
+# minirl: `make book` builds the course, `make test` tests it. Both create the virtual
+# environment from environment.txt on first use and reuse it afterwards.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+CHAPTER_TESTS := build/chapter-tests
+
+.PHONY: help venv test unit chapters book lint bench clean
+
+help:
+	@echo "make book    build the course into book/_build/html (runs the chapters, cached)"
+	@echo "make test    unit tests, then every chapter run by nbval with fast parameters"
+	@echo "make lint    ruff over the package, tests and chapters"
+	@echo "make bench   throughput benchmark"
+	@echo "make clean   remove build outputs (keeps .venv and runs/)"
+
+venv: $(STAMP)
+
+$(STAMP): environment.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r environment.txt
+	$(BIN)/python -m pip install --quiet --no-deps -e .
+	touch $(STAMP)
+
+test: unit chapters
+
+unit: $(STAMP)
+	$(BIN)/python -m pytest tests
+
+# Each chapter is converted from MyST markdown to .ipynb with its fast parameters injected
+# (tests/chapter_parameters/<chapter>.json), then executed by nbval: a cell that raises fails the target.
+chapters: $(STAMP)
+	rm -rf $(CHAPTER_TESTS)
+	$(BIN)/python tests/prepare_chapters.py $(CHAPTER_TESTS)
+	$(BIN)/python -m pytest --nbval-lax --nbval-cell-timeout=900 -p no:cacheprovider $(CHAPTER_TESTS)
+
+book: $(STAMP)
+	$(BIN)/jupyter-book build book --warningiserror --keep-going --quiet
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks chapters
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/throughput.py
+
+clean:
+	rm -rf book/_build build .pytest_cache

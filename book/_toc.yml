@@ -1,0 +1,7 @@
+format: jb-book
+root: index
+parts:
+  - caption: The problem
+    numbered: true
+    chapters:
+      - file: chapters/01_bipedal_walker

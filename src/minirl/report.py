@@ -1,0 +1,94 @@
+"""What the chapters use to show results: committed runs, learning curves, results tables.
+
+Chapters import these so that every plot of a run looks the same and every number shown is read
+from a run directory (its metrics.csv, eval.json and config.json), never typed in.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+# The report's Table 1: mean and standard deviation of 100 deterministic evaluation episodes,
+# over five agents per algorithm, each trained for 500 episodes. These are the published numbers
+# we compare against; every other number in the book is computed by this repository's code.
+REPORT_TABLE_1 = {
+    "random": (-100.3, 0.9),
+    "ddpg": (80.0, 180.6),
+    "ppo": (227.3, 43.1),
+    "td3": (262.5, 17.9),
+    "sac": (312.2, 10.5),
+}
+
+
+def repo_root(start: Path | None = None) -> Path:
+    """The repository root: the nearest folder above `start` (or the cwd) with a pyproject.toml."""
+    here = Path(start or Path.cwd()).resolve()
+    for folder in (here, *here.parents):
+        if (folder / "pyproject.toml").exists() and (folder / "src" / "minirl").is_dir():
+            return folder
+    raise FileNotFoundError(f"no minirl repository above {here}")
+
+
+def committed_run(algo: str, seed: int = 0, env_id: str = "BipedalWalker-v3") -> Path:
+    """The folder of a committed run under results/ (it may not exist yet)."""
+    return repo_root() / "results" / env_id / algo / f"seed{seed}"
+
+
+def has_run(path: Path) -> bool:
+    return (Path(path) / "metrics.csv").exists() and (Path(path) / "config.json").exists()
+
+
+def load_metrics(path: Path) -> pd.DataFrame:
+    return pd.read_csv(Path(path) / "metrics.csv")
+
+
+def load_eval(path: Path) -> dict | None:
+    file = Path(path) / "eval.json"
+    return json.loads(file.read_text()) if file.exists() else None
+
+
+def load_config(path: Path) -> dict:
+    return json.loads((Path(path) / "config.json").read_text())
+
+
+def moving_average(values, window: int = 50) -> np.ndarray:
+    """Mean of the last `window` values at each point (fewer at the start), as in the report's plots."""
+    return pd.Series(values).rolling(window, min_periods=1).mean().to_numpy()
+
+
+def plot_learning_curve(ax, metrics: pd.DataFrame, label: str, window: int = 50, color=None,
+                        solved: float | None = None):
+    """Raw episode returns (faint) and their `window`-episode moving average, against episodes."""
+    import seaborn as sns
+
+    color = color or sns.color_palette()[0]
+    ax.plot(metrics["episode"], metrics["return"], color=color, alpha=0.25, linewidth=0.8)
+    ax.plot(metrics["episode"], moving_average(metrics["return"], window), color=color,
+            linewidth=2, label=f"{label} (MA {window})")
+    if solved is not None:
+        ax.axhline(solved, color="grey", linestyle="--", linewidth=1, label=f"solved ({solved:g})")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("episode return")
+    ax.legend(loc="lower right")
+    return ax
+
+
+def run_summary(path: Path) -> dict:
+    """One row about a run: episodes, env steps, wall time, evaluation mean and std, commit."""
+    metrics = load_metrics(path)
+    config = load_config(path)
+    evaluation = load_eval(path)
+    last = metrics.iloc[-1]
+    return {
+        "algorithm": config["algo"],
+        "seed": config["config"]["seed"],
+        "episodes": int(last["episode"]),
+        "env steps": int(last["env_steps"]),
+        "train minutes": round(float(last["wall_seconds"]) / 60, 1),
+        "eval mean": None if evaluation is None else round(evaluation["mean"], 1),
+        "eval std": None if evaluation is None else round(evaluation["std"], 1),
+        "eval episodes": None if evaluation is None else evaluation["episodes"],
+        "commit": (config.get("provenance", {}).get("git_commit") or "")[:10],
+    }
