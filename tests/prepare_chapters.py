@@ -21,6 +21,11 @@ FAST_PARAMETERS = ROOT / "tests" / "chapter_parameters"
 
 def prepare(chapter: Path, out_dir: Path) -> Path:
     notebook = jupytext.read(chapter)
+    # What papermill's own loader (papermill.iorw.load_notebook_node) guarantees and
+    # parameterize_notebook relies on: a tags list on every cell, a papermill entry in the metadata.
+    for cell in notebook.cells:
+        cell.metadata.setdefault("tags", [])
+    notebook.metadata.setdefault("papermill", {"parameters": {}})
     if not any("parameters" in cell.metadata.get("tags", []) for cell in notebook.cells):
         raise SystemExit(f"{chapter.name} has no cell tagged 'parameters'")
     fast = FAST_PARAMETERS / f"{chapter.stem}.json"

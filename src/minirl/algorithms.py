@@ -15,6 +15,8 @@ MODULES = {
     "ddpg": "minirl.ddpg",
     "td3": "minirl.td3",
     "sac": "minirl.sac",
+    "ppo": "minirl.ppo",
+    "tabular": "minirl.tabular",
 }
 
 

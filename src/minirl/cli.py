@@ -41,7 +41,7 @@ def _train_parser(algo: str, config_cls) -> argparse.ArgumentParser:
         flags = [f"--{f.name.replace('_', '-')}", *ALIASES.get(f.name, [])]
         if f.name.replace("_", "-") != f.name:
             flags.append(f"--{f.name}")
-        metavar = kinds[f.name].__name__.upper()
+        metavar = getattr(kinds[f.name], "__name__", "VALUE").upper()
         parser.add_argument(*flags, dest=f.name, default=None, metavar=metavar,
                             help=f"{docs.get(f.name, '')} (default: {default})")
     return parser

@@ -88,6 +88,9 @@ def field_types(cls: type) -> dict[str, type]:
 def parse_value(name: str, text: str, kind: type):
     """Parse one command-line value for field `name`, or raise a one-line `UserError`."""
     try:
+        if kind is tuple or typing.get_origin(kind) is tuple:
+            (item, *_) = typing.get_args(kind) or (int,)
+            return tuple(item(part) for part in text.split(",") if part.strip())
         if kind is bool:
             lowered = text.lower()
             if lowered in ("1", "true", "yes", "on"):
@@ -101,7 +104,13 @@ def parse_value(name: str, text: str, kind: type):
             return float(text)
         return kind(text)
     except ValueError:
-        raise UserError(f"--{name.replace('_', '-')} expects {kind.__name__}, got {text!r}") from None
+        raise UserError(f"--{name.replace('_', '-')} expects {_type_name(kind)}, got {text!r}") from None
+
+
+def _type_name(kind) -> str:
+    if typing.get_origin(kind) is tuple:
+        return "comma-separated " + typing.get_args(kind)[0].__name__ + "s"
+    return kind.__name__
 
 
 def config_from_dict(cls: type, values: dict) -> RunConfig:
@@ -114,7 +123,12 @@ def config_from_dict(cls: type, values: dict) -> RunConfig:
         kind = kinds[name]
         if value is None:
             continue
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        if typing.get_origin(kind) is tuple:
+            (item, *_) = typing.get_args(kind)
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, item) for v in value):
+                raise UserError(f"{name} expects {_type_name(kind)}, got {value!r}")
+            values[name] = tuple(value)
+        elif kind is float and isinstance(value, int) and not isinstance(value, bool):
             values[name] = float(value)
         elif not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
             raise UserError(f"{name} expects {kind.__name__}, got {value!r}")

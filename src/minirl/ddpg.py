@@ -132,7 +132,7 @@ def train(config: Config, resume: bool = False):
                   critic=critic, critic_target=critic_target, actor_optimizer=actor_optimizer,
                   critic_optimizer=critic_optimizer, buffer=buffer)
 
-        while run.next_episode():
+        while run.budget_left():
             obs, _ = env.reset(seed=run.episode_seed())
             noise_std = config.exploration_noise * config.noise_decay ** run.episode
             episode_return, length, done = 0.0, 0, False

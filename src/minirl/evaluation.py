@@ -31,7 +31,7 @@ def torch_policy(act: Callable[[torch.Tensor], torch.Tensor], device: str = "cpu
     return policy
 
 
-def evaluate(policy: Policy, env_id: str, episodes: int = 100, seed: int = 0,
+def evaluate(policy: Policy, env_id: str, episodes: int = 100, seed: int = 1000,
              progress: bool = True) -> dict:
     """Run `episodes` episodes of `policy`, episode i reset with seed `seed + i`.
 

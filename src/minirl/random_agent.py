@@ -37,7 +37,7 @@ def train(config: Config, resume: bool = False):
         env = run.env
         actions = UniformActions(env.action_space.low, env.action_space.high)
         run.start(actions=actions)
-        while run.next_episode():
+        while run.budget_left():
             obs, _ = env.reset(seed=run.episode_seed())
             episode_return, length, done = 0.0, 0, False
             while not done:

@@ -180,7 +180,7 @@ def train(config: Config, resume: bool = False):
                   temperature=temperature, actor_optimizer=actor_optimizer,
                   critic_optimizer=critic_optimizer, alpha_optimizer=alpha_optimizer, buffer=buffer)
 
-        while run.next_episode():
+        while run.budget_left():
             obs, _ = env.reset(seed=run.episode_seed())
             episode_return, length, done = 0.0, 0, False
             while not done:

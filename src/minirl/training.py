@@ -6,7 +6,7 @@ An agent's `train()` reads as the algorithm; this class does the rest, the same 
         env = run.env
         ...networks, optimisers, buffer...
         run.start(actor=actor, critic=critic, ...)     # what a checkpoint holds; loads it on resume
-        while run.next_episode():                      # False once the budget is spent
+        while run.budget_left():                       # False once the budget is spent
             obs, _ = env.reset(seed=run.episode_seed())
             ...
                 run.count_step()                       # after each environment step
@@ -61,7 +61,7 @@ class TrainingRun:
         self._metrics = None
         self._progress = None
         self._interrupted = False
-        self._last_return = float("nan")
+        self._checkpointed_episode = 0
 
     # --- setting up ----------------------------------------------------------------------
     def _check_run_dir(self) -> None:
@@ -126,7 +126,7 @@ class TrainingRun:
         self._clock = time.perf_counter()
 
     # --- the loop ------------------------------------------------------------------------
-    def next_episode(self) -> bool:
+    def budget_left(self) -> bool:
         """True while the budget (episodes, and total_steps if set) is not spent."""
         if self.episode >= self.config.episodes:
             return False
@@ -145,11 +145,15 @@ class TrainingRun:
     def wall_seconds(self) -> float:
         return self._wall_before + time.perf_counter() - self._clock
 
-    def end_episode(self, episode_return: float, length: int, **extras: float) -> None:
-        """Write the episode's metrics row; check for divergence; checkpoint when due."""
+    def end_episode(self, episode_return: float, length: int, *, may_checkpoint: bool = True,
+                    **extras: float) -> None:
+        """Write the episode's metrics row; check for divergence; checkpoint when due.
+
+        An agent whose state between episodes is not all in its components (PPO, mid-rollout)
+        passes `may_checkpoint=False` and calls `checkpoint_if_due()` at its own safe points.
+        """
         self._check_finite(extras)
         self.episode += 1
-        self._last_return = float(episode_return)
         wall = self.wall_seconds()
         self._metrics.append({"episode": self.episode, "env_steps": self.env_steps,
                               "return": float(episode_return), "length": int(length),
@@ -157,7 +161,12 @@ class TrainingRun:
         self._progress.update(1)
         self._progress.set_postfix(steps=self.env_steps, ret=f"{episode_return:.1f}",
                                    sps=f"{self.env_steps / max(wall, 1e-9):.0f}", refresh=False)
-        if self.episode % self.config.checkpoint_every == 0:
+        if may_checkpoint:
+            self.checkpoint_if_due()
+
+    def checkpoint_if_due(self) -> None:
+        """Checkpoint if `checkpoint_every` episodes have finished since the last checkpoint."""
+        if self.episode - self._checkpointed_episode >= self.config.checkpoint_every:
             self._save_checkpoint()
 
     def finish(self, policy: torch.nn.Module | None) -> Path:
@@ -197,6 +206,7 @@ class TrainingRun:
             "components": {k: v.state_dict() for k, v in self._components.items()},
         }
         save_state(self.dir.file(rundir.CHECKPOINT), state)
+        self._checkpointed_episode = self.episode
 
     def _load_checkpoint(self, state: dict) -> None:
         try:
@@ -207,7 +217,7 @@ class TrainingRun:
         except (KeyError, TypeError, RuntimeError, ValueError) as exc:
             raise UserError(f"checkpoint in {self.dir.path} does not match this agent: {exc}"
                             .splitlines()[0]) from None
-        self.episode = int(counters["episode"])
+        self.episode = self._checkpointed_episode = int(counters["episode"])
         self.env_steps = int(counters["env_steps"])
         self._wall_before = float(counters["wall_seconds"])
         torch.set_rng_state(rng["torch"])

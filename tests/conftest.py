@@ -1,0 +1,36 @@
+"""Shared helpers for the tests: small, fast runs on small environments."""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from minirl.cli import main
+
+
+def run_cli(*args: str) -> int:
+    return main([str(a) for a in args])
+
+
+def read_metrics(run_dir: Path) -> list[dict]:
+    with open(Path(run_dir) / "metrics.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def read_json(path: Path) -> dict:
+    return json.loads(Path(path).read_text())
+
+
+# Tiny networks and budgets: enough to exercise every code path on Pendulum-v1 in seconds.
+TINY = {
+    "ddpg": ["--hidden-size", "16", "--batch-size", "16", "--learning-starts", "50"],
+    "td3": ["--hidden-size", "16", "--batch-size", "16", "--learning-starts", "50"],
+    "sac": ["--hidden-size", "16", "--batch-size", "16", "--learning-starts", "50"],
+    "random": [],
+}
+
+
+@pytest.fixture
+def tiny_args():
+    return TINY

@@ -1,0 +1,130 @@
+"""Seeding, evaluation, the run directory and pickle-free checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import read_json, read_metrics, run_cli
+from minirl import rundir
+from minirl.checkpoint import load_state, load_weights, save_state, save_weights
+from minirl.envs import episode_seed, make_env
+from minirl.errors import UserError
+from minirl.evaluation import evaluate
+
+
+def test_same_seed_same_metrics_different_seed_different(tmp_path):
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        assert run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "3",
+                       "--seed", seed, "--run-dir", tmp_path / name) == 0
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]  # noqa: E731
+    a, b, c = (strip(read_metrics(tmp_path / n)) for n in "abc")
+    assert a == b
+    assert a != c
+
+
+def test_episode_seeds_differ_between_episodes_and_runs():
+    seeds = {episode_seed(s, e) for s in range(5) for e in range(100)}
+    assert len(seeds) == 500
+
+
+def test_evaluation_is_deterministic():
+    rng_policy = lambda obs: np.clip(0.1 * obs[:1] + 0.2, -2, 2).astype(np.float32)  # noqa: E731
+    first = evaluate(rng_policy, "Pendulum-v1", episodes=3, seed=11, progress=False)
+    second = evaluate(rng_policy, "Pendulum-v1", episodes=3, seed=11, progress=False)
+    other = evaluate(rng_policy, "Pendulum-v1", episodes=3, seed=12, progress=False)
+    assert first["returns"] == second["returns"]
+    assert first["returns"] != other["returns"]
+    assert first["mean"] == pytest.approx(np.mean(first["returns"]))
+    assert first["std"] == pytest.approx(np.std(first["returns"]))
+
+
+def test_run_directory_contents(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "3", "--run-dir", run) == 0
+    record = read_json(run / rundir.CONFIG)
+    assert record["algo"] == "random"
+    assert record["config"]["env_id"] == "Pendulum-v1" and record["config"]["episodes"] == 3
+    prov = record["provenance"]
+    for key in ("git_commit", "command", "started_utc", "versions", "host"):
+        assert key in prov
+    assert prov["versions"]["torch"] and prov["versions"]["gymnasium"] and prov["host"]["cpu"]
+    rows = read_metrics(run)
+    assert list(rows[0]) == list(rundir.METRIC_COLUMNS)
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3]
+    assert [int(r["env_steps"]) for r in rows] == [200, 400, 600]
+    assert (run / rundir.WEIGHTS).exists() and (run / rundir.CHECKPOINT).exists()
+
+    assert run_cli("evaluate", run, "--episodes", "4", "--seed", "5") == 0
+    result = read_json(run / rundir.EVAL)
+    assert result["episodes"] == 4 and result["seed"] == 5 and len(result["returns"]) == 4
+    assert result["mean"] == pytest.approx(np.mean(result["returns"]))
+    assert result["std"] == pytest.approx(np.std(result["returns"]))
+    assert "over 4 episodes" in capsys.readouterr().out
+
+
+def test_random_baseline_matches_the_report():
+    """The report's random agent: -100.3 over 100 episodes; ours must land in [-110, -90]."""
+    env = make_env("BipedalWalker-v3")
+    low, high = env.action_space.low, env.action_space.high
+    env.close()
+    policy = lambda obs: (low + (high - low) * torch.rand(4).numpy()).astype(np.float32)  # noqa: E731
+    result = evaluate(policy, "BipedalWalker-v3", episodes=100, seed=1000, progress=False)
+    assert -110 <= result["mean"] <= -90, result["mean"]
+
+
+def test_state_round_trip_keeps_structure(tmp_path):
+    model = torch.nn.Linear(3, 2)
+    optimizer = torch.optim.Adam(model.parameters())
+    model(torch.randn(4, 3)).sum().backward()
+    optimizer.step()
+    tree = {"model": model.state_dict(), "optim": optimizer.state_dict(), "counters": {"episode": 7},
+            "list": [1, 2.5, "x", None, True]}
+    save_state(tmp_path / "c.safetensors", tree)
+    loaded = load_state(tmp_path / "c.safetensors")
+    assert loaded["counters"] == {"episode": 7} and loaded["list"] == [1, 2.5, "x", None, True]
+    assert set(loaded["optim"]["state"]) == {0, 1}  # integer keys survive
+    fresh = torch.optim.Adam(torch.nn.Linear(3, 2).parameters())
+    fresh.load_state_dict(loaded["optim"])
+    for key, value in model.state_dict().items():
+        assert torch.equal(loaded["model"][key], value)
+
+
+def test_truncated_checkpoint_is_a_clear_error(tmp_path):
+    path = tmp_path / "c.safetensors"
+    save_state(path, {"w": torch.randn(100, 100)})
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(UserError, match="not a readable minirl checkpoint"):
+        load_state(path)
+    path.write_bytes(b"garbage")
+    with pytest.raises(UserError):
+        load_state(path)
+
+
+class _Exploit:
+    """Unpickling this object would create a file: proof that code ran."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+def test_pickled_payload_is_refused_and_never_executed(tmp_path):
+    marker = tmp_path / "pwned"
+    payload = tmp_path / "policy.safetensors"
+    torch.save({"weights": _Exploit(marker)}, payload, _use_new_zipfile_serialization=True)
+    assert not marker.exists()
+    with pytest.raises(UserError, match="not a readable safetensors file"):
+        load_weights(payload)
+    with pytest.raises(UserError):
+        load_state(payload)
+    assert not marker.exists(), "loading a pickle must never run its code"
+
+
+def test_weights_round_trip(tmp_path):
+    state = torch.nn.Linear(5, 3).state_dict()
+    save_weights(tmp_path / "w.safetensors", state)
+    loaded = load_weights(tmp_path / "w.safetensors")
+    assert all(torch.equal(loaded[k], v) for k, v in state.items())

@@ -1,0 +1,89 @@
+"""Killed runs resume exactly; Ctrl-C checkpoints and exits 130; divergence is caught."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from conftest import TINY, read_metrics
+from minirl import rundir
+from minirl.checkpoint import load_weights
+
+MINIRL = [sys.executable, "-m", "minirl.cli"]
+
+
+def _train_cmd(algo, run_dir, episodes, extra=()):
+    return [*MINIRL, "train", algo, "--env", "Pendulum-v1", "--episodes", str(episodes),
+            "--checkpoint-every", "2", "--run-dir", str(run_dir), *TINY[algo], *extra]
+
+
+def _without_wall(rows):
+    return [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]
+
+
+def _wait_for_rows(run_dir, rows, process, timeout=120):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            return
+        try:
+            if len(read_metrics(run_dir)) >= rows:
+                return
+        except (FileNotFoundError, OSError):
+            pass
+        time.sleep(0.02)
+    raise TimeoutError("the run wrote no rows in time")
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_sigkilled_run_resumes_exactly(algo, tmp_path):
+    episodes = 7
+    reference = tmp_path / "reference"
+    subprocess.run(_train_cmd(algo, reference, episodes), check=True, capture_output=True)
+
+    killed = tmp_path / "killed"
+    process = subprocess.Popen(_train_cmd(algo, killed, episodes), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    _wait_for_rows(killed, 3, process)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert len(read_metrics(killed)) < episodes, "the run finished before it could be killed"
+    subprocess.run(_train_cmd(algo, killed, episodes, ["--resume"]), check=True, capture_output=True)
+
+    rows = read_metrics(killed)
+    assert [int(r["episode"]) for r in rows] == list(range(1, episodes + 1)), "gap or duplicate"
+    assert _without_wall(rows) == _without_wall(read_metrics(reference))
+    final = load_weights(killed / rundir.WEIGHTS)
+    expected = load_weights(reference / rundir.WEIGHTS)
+    assert all(torch.equal(final[k], expected[k]) for k in expected)
+
+
+def test_ctrl_c_checkpoints_and_exits_130(tmp_path):
+    run = tmp_path / "run"
+    process = subprocess.Popen(_train_cmd("td3", run, 50), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    _wait_for_rows(run, 1, process)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err
+    assert "--resume" in err
+    finished = len(read_metrics(run))
+    assert (run / rundir.CHECKPOINT).exists()
+    subprocess.run(_train_cmd("td3", run, finished + 2, ["--resume"]), check=True,
+                   capture_output=True)
+    assert [int(r["episode"]) for r in read_metrics(run)] == list(range(1, finished + 3))
+
+
+def test_divergence_stops_with_a_clear_message_and_keeps_the_checkpoint(tmp_path):
+    run = tmp_path / "run"
+    # A learning rate this large sends the critic to inf within a few episodes.
+    cmd = _train_cmd("ddpg", run, 40, ["--critic-lr", "1e30", "--actor-lr", "1e30"])
+    result = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ})
+    assert result.returncode == 3, result.stderr
+    assert "NaN or infinite" in result.stderr and "Traceback" not in result.stderr
+    assert len(read_metrics(run)) < 40
