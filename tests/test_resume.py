@@ -39,9 +39,9 @@ def _wait_for_rows(run_dir, rows, process, timeout=120):
     raise TimeoutError("the run wrote no rows in time")
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac", "ppo"])
 def test_sigkilled_run_resumes_exactly(algo, tmp_path):
-    episodes = 7
+    episodes = 40 if algo == "ppo" else 7  # PPO is fast: give the kill time to land mid-run
     reference = tmp_path / "reference"
     subprocess.run(_train_cmd(algo, reference, episodes), check=True, capture_output=True)
 
@@ -60,6 +60,13 @@ def test_sigkilled_run_resumes_exactly(algo, tmp_path):
     final = load_weights(killed / rundir.WEIGHTS)
     expected = load_weights(reference / rundir.WEIGHTS)
     assert all(torch.equal(final[k], expected[k]) for k in expected)
+
+
+@pytest.mark.parametrize("algo", ["random", "ddpg", "td3", "sac", "ppo"])
+def test_same_seed_same_metrics(algo, tmp_path):
+    for name in ("a", "b"):
+        subprocess.run(_train_cmd(algo, tmp_path / name, 2), check=True, capture_output=True)
+    assert _without_wall(read_metrics(tmp_path / "a")) == _without_wall(read_metrics(tmp_path / "b"))
 
 
 def test_ctrl_c_checkpoints_and_exits_130(tmp_path):

@@ -8,6 +8,7 @@ agent file and `minirl train ALGO --help`.
 import ast
 import dataclasses
 import inspect
+import json
 import math
 import textwrap
 import types
@@ -137,5 +138,6 @@ def config_from_dict(cls: type, values: dict) -> RunConfig:
 
 def config_differences(old: dict, new: dict) -> list[str]:
     """The fields, other than the budget ones, on which two config dicts disagree."""
+    old, new = json.loads(json.dumps(old)), json.loads(json.dumps(new))  # tuples become lists
     keys = (set(old) | set(new)) - RESUMABLE_FIELDS
     return sorted(k for k in keys if old.get(k) != new.get(k))

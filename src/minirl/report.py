@@ -92,3 +92,25 @@ def run_summary(path: Path) -> dict:
         "eval episodes": None if evaluation is None else evaluation["episodes"],
         "commit": (config.get("provenance", {}).get("git_commit") or "")[:10],
     }
+
+
+def chapter_run(algo: str, seed: int, use_committed: bool, live_episodes: int,
+                env_id: str = "BipedalWalker-v3", **overrides) -> Path:
+    """The run a chapter shows: the committed full run if asked for and present, else a live one.
+
+    A live run trains `algo` for `live_episodes` episodes (with any Config `overrides`) into
+    runs/chapters/<env_id>/<algo>/seed<seed>, replacing an earlier live run there.
+    """
+    import shutil
+
+    from minirl import algorithms
+
+    committed = committed_run(algo, seed, env_id)
+    if use_committed and has_run(committed):
+        return committed
+    run_dir = repo_root() / "runs" / "chapters" / env_id / algo / f"seed{seed}"
+    shutil.rmtree(run_dir, ignore_errors=True)
+    module = algorithms.get(algo)
+    config = module.Config(env_id=env_id, seed=seed, episodes=live_episodes,
+                           run_dir=str(run_dir), **overrides)
+    return Path(module.train(config))

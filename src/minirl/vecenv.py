@@ -69,8 +69,8 @@ class SeededVectorEnv:
 
     def state_dict(self) -> dict:
         return {"episodes_started": self.episodes_started, "seeds": list(self._seeds),
-                "actions": [torch.from_numpy(np.asarray(a, dtype=np.float32).reshape(len(a), -1))
-                            for a in self._actions]}
+                "actions": [torch.from_numpy(np.asarray(a, dtype=np.float32).reshape(
+                    len(a), *self.single_action_space.shape)) for a in self._actions]}
 
     def load_state_dict(self, state: dict) -> None:
         """Recreate each copy's state: reset with its seed, then replay its actions."""

@@ -1,0 +1,91 @@
+"""PPO's pieces against hand computations and references, and a short learning test."""
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import TINY, read_json, run_cli
+from minirl import ppo
+from minirl.evaluation import evaluate
+from minirl.vecenv import SeededVectorEnv
+
+
+def test_gae_matches_a_hand_computed_trajectory():
+    # One environment, three steps: the episode is truncated by the time limit after step 1
+    # (bootstrap from V(final obs) = 0.9) and a new one terminates after step 2 (no bootstrap).
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [0.6], [0.7]])
+    next_values = torch.tensor([[0.6], [0.9], [0.4]])
+    terminated = torch.tensor([[0.0], [0.0], [1.0]])
+    done = torch.tensor([[0.0], [1.0], [1.0]])
+    advantages, returns = ppo.gae(rewards, values, next_values, terminated, done, gamma=0.9, lam=0.8)
+    # t=2: 3 - 0.7 = 2.3;  t=1: 2 + 0.9 * 0.9 - 0.6 = 2.21 (done: nothing from t=2);
+    # t=0: 1 + 0.9 * 0.6 - 0.5 + 0.9 * 0.8 * 2.21 = 2.6312
+    assert advantages.squeeze(1).tolist() == pytest.approx([2.6312, 2.21, 2.3])
+    assert returns.squeeze(1).tolist() == pytest.approx([3.1312, 2.81, 3.0])
+
+
+def test_gae_with_lambda_one_is_the_discounted_return_minus_value():
+    rewards = torch.ones(4, 1)
+    values = torch.zeros(4, 1)
+    terminated = torch.tensor([[0.0], [0.0], [0.0], [1.0]])
+    advantages, _ = ppo.gae(rewards, values, torch.zeros(4, 1), terminated, terminated, 0.5, 1.0)
+    assert advantages.squeeze(1).tolist() == pytest.approx([1.875, 1.75, 1.5, 1.0])
+
+
+@pytest.mark.parametrize("ratio, advantage, zero_gradient", [
+    (1.5, 1.0, True),    # above 1 + eps with a positive advantage: clipped
+    (0.5, -1.0, True),   # below 1 - eps with a negative advantage: clipped
+    (1.1, 1.0, False),   # inside the range
+    (0.5, 1.0, False),   # below the range, positive advantage: the min keeps the unclipped term
+    (1.5, -1.0, False),  # above the range, negative advantage: likewise
+])
+def test_clipped_objective_gradient_vanishes_only_where_clipped(ratio, advantage, zero_gradient):
+    log_prob = torch.tensor([np.log(ratio)], requires_grad=True)
+    loss = ppo.clipped_surrogate(log_prob, torch.zeros(1), torch.tensor([advantage]), 0.2)
+    loss.backward()
+    assert (log_prob.grad.abs().item() == 0.0) == zero_gradient
+
+
+def test_gaussian_policy_log_prob():
+    config = ppo.Config(env_id="Pendulum-v1", hidden_sizes=(8,), initial_log_std=-0.5)
+    policy = ppo.GaussianPolicy(3, 2, config)
+    obs, actions = torch.randn(10, 3), torch.randn(10, 2)
+    features = policy.features(obs)
+    mean = policy.mean(features)
+    std = torch.exp(torch.tensor(-0.5))
+    by_hand = (-0.5 * ((actions - mean) / std) ** 2 - torch.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
+    assert torch.allclose(policy.distribution(features).log_prob(actions).sum(-1), by_hand, atol=1e-5)
+
+
+def test_vector_env_state_replays_exactly():
+    envs = SeededVectorEnv("Pendulum-v1", 2, base_seed=3)
+    envs.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(250):  # past one episode end (200 steps), so a reset happened
+        envs.step(rng.uniform(-2, 2, (2, 1)).astype(np.float32))
+    state = envs.state_dict()
+    clone = SeededVectorEnv("Pendulum-v1", 2, base_seed=3)
+    clone.load_state_dict(state)
+    assert np.allclose(clone.obs, envs.obs)
+    actions = rng.uniform(-2, 2, (2, 1)).astype(np.float32)
+    assert np.allclose(clone.step(actions)[0], envs.step(actions)[0])
+
+
+@pytest.mark.slow
+def test_ppo_clearly_beats_random_on_pendulum(tmp_path):
+    run = tmp_path / "ppo"
+    # Pendulum's reward is dense and immediate: a short horizon (gamma 0.9) suits it, as in the
+    # RL Baselines3 Zoo's PPO settings for this task.
+    assert run_cli("train", "ppo", "--env", "Pendulum-v1", "--episodes", "300", "--gamma", "0.9",
+                   "--learning-rate", "1e-3", "--run-dir", run) == 0
+    assert run_cli("evaluate", run, "--episodes", "10") == 0
+    trained = read_json(run / "eval.json")["mean"]
+    random_policy = lambda obs: np.random.default_rng(0).uniform(-2, 2, 1).astype(np.float32)  # noqa: E731
+    baseline = evaluate(random_policy, "Pendulum-v1", episodes=10, progress=False)["mean"]
+    assert trained > baseline + 300, (trained, baseline)
+
+
+def test_tiny_ppo_runs(tmp_path):
+    assert run_cli("train", "ppo", "--env", "Pendulum-v1", "--episodes", "3", "--run-dir",
+                   tmp_path / "r", *TINY["ppo"]) == 0
