@@ -94,3 +94,18 @@ def test_divergence_stops_with_a_clear_message_and_keeps_the_checkpoint(tmp_path
     assert result.returncode == 3, result.stderr
     assert "NaN or infinite" in result.stderr and "Traceback" not in result.stderr
     assert len(read_metrics(run)) < 40
+
+
+def test_corrupt_checkpoint_is_a_clear_error_and_the_previous_one_still_resumes(tmp_path):
+    run = tmp_path / "run"
+    subprocess.run(_train_cmd("td3", run, 4), check=True, capture_output=True)
+    assert (run / rundir.PREVIOUS_CHECKPOINT).exists()
+    checkpoint = run / rundir.CHECKPOINT
+    checkpoint.write_bytes(checkpoint.read_bytes()[:1000])  # truncated, as by a full disk
+    result = subprocess.run(_train_cmd("td3", run, 6, ["--resume"]), capture_output=True, text=True)
+    assert result.returncode == 2
+    assert "not a readable minirl checkpoint" in result.stderr and "previous checkpoint" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    os.replace(run / rundir.PREVIOUS_CHECKPOINT, checkpoint)
+    subprocess.run(_train_cmd("td3", run, 6, ["--resume"]), check=True, capture_output=True)
+    assert [int(r["episode"]) for r in read_metrics(run)] == [1, 2, 3, 4, 5, 6]

@@ -6,6 +6,7 @@
         eval.json               the deterministic evaluation: episodes, seed, returns, mean, std
         policy.safetensors      the policy's weights
         checkpoint.safetensors  everything needed to resume (not committed to results/)
+        checkpoint.prev.safetensors  the checkpoint before it, kept in case the newest is damaged
 """
 
 import csv
@@ -21,6 +22,7 @@ METRICS = "metrics.csv"
 EVAL = "eval.json"
 WEIGHTS = "policy.safetensors"
 CHECKPOINT = "checkpoint.safetensors"
+PREVIOUS_CHECKPOINT = "checkpoint.prev.safetensors"
 
 METRIC_COLUMNS = ("episode", "env_steps", "return", "length", "wall_seconds")
 

@@ -21,6 +21,7 @@ and resumed run writes the same rows and ends with the same weights as one never
 
 import dataclasses
 import math
+import os
 import random
 import signal
 import sys
@@ -108,7 +109,14 @@ class TrainingRun:
         self._components = components
         checkpoint = self.dir.file(rundir.CHECKPOINT)
         if self.resume and checkpoint.exists():
-            self._load_checkpoint(load_state(checkpoint))
+            try:
+                state = load_state(checkpoint)
+            except UserError as exc:
+                previous = self.dir.file(rundir.PREVIOUS_CHECKPOINT)
+                hint = (f"; the previous checkpoint is intact: `mv {previous} {checkpoint}` "
+                        "and --resume again to continue from it") if previous.exists() else ""
+                raise UserError(f"{exc}{hint}") from None
+            self._load_checkpoint(state)
             print(f"resuming {self.dir.path} at episode {self.episode}, step {self.env_steps}",
                   file=sys.stderr)
             record = self.dir.read_config()
@@ -205,7 +213,10 @@ class TrainingRun:
             },
             "components": {k: v.state_dict() for k, v in self._components.items()},
         }
-        save_state(self.dir.file(rundir.CHECKPOINT), state)
+        current = self.dir.file(rundir.CHECKPOINT)
+        if current.exists():  # keep one older checkpoint, in case the newest is ever damaged
+            os.replace(current, self.dir.file(rundir.PREVIOUS_CHECKPOINT))
+        save_state(current, state)
         self._checkpointed_episode = self.episode
 
     def _load_checkpoint(self, state: dict) -> None:
