@@ -5,3 +5,4 @@ parts:
     numbered: true
     chapters:
       - file: chapters/01_bipedal_walker
+      - file: chapters/02_tabular_limits

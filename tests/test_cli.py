@@ -3,8 +3,8 @@
 import dataclasses
 
 import pytest
-
 from conftest import read_metrics, run_cli
+
 from minirl import algorithms
 from minirl.config import field_docs
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import torch
-
 from conftest import read_json, read_metrics, run_cli
+
 from minirl import rundir
 from minirl.checkpoint import load_state, load_weights, save_state, save_weights
 from minirl.envs import episode_seed, make_env

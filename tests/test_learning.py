@@ -5,7 +5,6 @@ quick. A broken update (a sign, a missing target, a wrong bootstrap) fails these
 """
 
 import pytest
-
 from conftest import read_json, run_cli
 
 

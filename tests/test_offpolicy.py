@@ -5,9 +5,9 @@ import copy
 import numpy as np
 import pytest
 import torch
+from conftest import TINY, run_cli
 from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
-from conftest import TINY, run_cli
 from minirl import ddpg, rundir, sac, td3
 from minirl.checkpoint import load_state
 from minirl.nets import CriticEnsemble, EnsembleLinear, polyak_update

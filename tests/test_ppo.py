@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import torch
-
 from conftest import TINY, read_json, run_cli
+
 from minirl import ppo
 from minirl.evaluation import evaluate
 from minirl.vecenv import SeededVectorEnv

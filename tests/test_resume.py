@@ -8,8 +8,8 @@ import time
 
 import pytest
 import torch
-
 from conftest import TINY, read_metrics
+
 from minirl import rundir
 from minirl.checkpoint import load_weights
 

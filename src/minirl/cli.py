@@ -12,6 +12,7 @@ line, ``minirl: error: ...``, and exits with status 2 before anything is written
 import argparse
 import dataclasses
 import json
+import logging
 import sys
 
 from minirl import algorithms
@@ -86,8 +87,18 @@ def evaluate_command(argv: list[str]) -> int:
     return 0
 
 
+def _log_to_stderr() -> None:
+    logger = logging.getLogger("minirl")
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    _log_to_stderr()
     commands = {"train": train_command, "evaluate": evaluate_command}
     try:
         if not argv or argv[0] in ("-h", "--help"):

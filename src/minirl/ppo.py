@@ -174,8 +174,8 @@ def update(batch: dict, policy: GaussianPolicy, value: nn.Module, optimizer, con
             if config.max_grad_norm > 0:  # Huang et al. 2022, detail 11
                 nn.utils.clip_grad_norm_(params, config.max_grad_norm)
             optimizer.step()
-    return {"policy_loss": float(policy_loss), "value_loss": float(value_loss),
-            "entropy": float(entropy)}
+    return {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(),
+            "entropy": entropy.item()}
 # ANCHOR_END: update
 
 

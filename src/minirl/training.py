@@ -20,6 +20,7 @@ and resumed run writes the same rows and ends with the same weights as one never
 """
 
 import dataclasses
+import logging
 import math
 import os
 import random
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from minirl import rundir
 from minirl.checkpoint import load_state, save_state, save_weights
@@ -38,6 +39,9 @@ from minirl.config import RunConfig, config_differences
 from minirl.envs import episode_seed, make_env, seed_everything
 from minirl.errors import Diverged, Interrupted, UserError
 from minirl.provenance import now_utc, provenance
+
+# Progress lines go to the "minirl" logger: the CLI shows them on stderr, a notebook stays quiet.
+log = logging.getLogger("minirl")
 
 
 class TrainingRun:
@@ -100,7 +104,7 @@ class TrainingRun:
             self._save_checkpoint()
             print(f"\ninterrupted after {self.episode} episodes and {self.env_steps} steps; "
                   f"checkpoint saved. Resume with: minirl train {self.algo} --resume "
-                  f"--run-dir {self.dir.path}", file=sys.stderr)
+                  f"--run-dir {self.dir.path}", file=sys.stderr)  # always shown, even in Jupyter
             raise SystemExit(130)
         return False
 
@@ -117,8 +121,8 @@ class TrainingRun:
                         "and --resume again to continue from it") if previous.exists() else ""
                 raise UserError(f"{exc}{hint}") from None
             self._load_checkpoint(state)
-            print(f"resuming {self.dir.path} at episode {self.episode}, step {self.env_steps}",
-                  file=sys.stderr)
+            log.info("resuming %s at episode %d, step %d", self.dir.path, self.episode,
+                     self.env_steps)
             record = self.dir.read_config()
             record.setdefault("resumed", []).append(
                 {"utc": now_utc(), "episode": self.episode, "provenance": provenance()})
@@ -183,8 +187,8 @@ class TrainingRun:
             save_weights(self.dir.file(rundir.WEIGHTS), policy.state_dict(),
                          metadata={"algo": self.algo})
         self._save_checkpoint()
-        print(f"trained {self.algo}: {self.episode} episodes, {self.env_steps} steps, "
-              f"{self.wall_seconds():.0f} s -> {self.dir.path}", file=sys.stderr)
+        log.info("trained %s: %d episodes, %d steps, %.0f s -> %s", self.algo, self.episode,
+                 self.env_steps, self.wall_seconds(), self.dir.path)
         return self.dir.path
 
     # --- checkpoints ---------------------------------------------------------------------

@@ -1,0 +1,207 @@
+"""Training throughput of minirl against Stable-Baselines3, configured identically.
+
+    python benchmarks/throughput.py [--steps N] [--repeats R] [--algos sac,td3,ddpg,ppo] [--out FILE]
+
+For each algorithm and update schedule, minirl and SB3 train on BipedalWalker-v3 with the same
+networks, batch size, buffer, learning start and update schedule, one torch thread each, and are
+run alternately (minirl, SB3, minirl, SB3, ...) so that both see the same machine. The rate is
+env steps per second of the update phase, after a warm-up without updates.
+minirl's budget ends at an episode boundary, so its rate is read from metrics.csv, between the
+first episode end after the warm-up and the last one; SB3's from a callback's clock. It also
+prints each side's matrix-multiply FLOPs per env step and the arithmetic floor: those
+FLOPs divided by the matmul rate measured on this machine. The table is written as JSON.
+"""
+
+import argparse
+import json
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from minirl import algorithms
+from minirl.provenance import provenance
+
+ENV_ID = "BipedalWalker-v3"
+OBS, ACT, HIDDEN, BATCH = 24, 4, 256, 128
+
+
+# --- arithmetic --------------------------------------------------------------------------
+def mlp_flops(sizes: list[int], batch: int) -> float:
+    """Multiply-add FLOPs of one forward pass of an MLP with these layer sizes."""
+    return sum(2.0 * batch * a * b for a, b in zip(sizes, sizes[1:], strict=False))
+
+
+ACTOR_F = mlp_flops([OBS, HIDDEN, HIDDEN, ACT], BATCH)  # deterministic actor forward
+SAC_ACTOR_F = mlp_flops([OBS, HIDDEN, HIDDEN, 2 * ACT], BATCH)  # mean and log-std heads
+CRITIC_F = mlp_flops([OBS + ACT, HIDDEN, HIDDEN, 1], BATCH)  # one Q-network forward
+
+
+def offpolicy_flops(actor_f: float, critics: int, critic_updates: float, actor_updates: float,
+                    critic_param_grads_in_actor_step: bool) -> float:
+    """FLOPs per env step. A backward pass costs two forwards (input and weight gradients)."""
+    critic_update = actor_f + critics * CRITIC_F + 3 * critics * CRITIC_F  # target, then fwd+bwd
+    backward_through_critic = (2 if critic_param_grads_in_actor_step else 1) * critics * CRITIC_F
+    actor_update = 3 * actor_f + critics * CRITIC_F + backward_through_critic
+    return critic_updates * critic_update + actor_updates * actor_update
+
+
+def matmul_rate() -> float:
+    """FLOP/s of a [128, 256] x [256, 256] float32 matmul on one thread, the update's main shape."""
+    a, b = torch.randn(BATCH, HIDDEN), torch.randn(HIDDEN, HIDDEN)
+    for _ in range(200):
+        a @ b
+    best = float("inf")
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(500):
+            a @ b
+        best = min(best, (time.perf_counter() - start) / 500)
+    return 2.0 * BATCH * HIDDEN * HIDDEN / best
+
+
+# --- the two sides -----------------------------------------------------------------------
+def minirl_rate(algo: str, steps: int, warmup: int, settings: dict) -> float:
+    """Env steps/s between the first episode end after `warmup` steps and the last episode end."""
+    import csv
+
+    module = algorithms.get(algo)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = Path(tmp) / "run"
+        config = module.Config(env_id=ENV_ID, seed=0, episodes=10**6, total_steps=warmup + steps,
+                               run_dir=str(run_dir), checkpoint_every=10**6, **settings)
+        module.train(config)
+        with open(run_dir / "metrics.csv", newline="") as handle:
+            rows = [(int(r["env_steps"]), float(r["wall_seconds"])) for r in csv.DictReader(handle)]
+    after = [i for i, (s, _) in enumerate(rows) if s >= warmup]
+    start = after[0] if after[0] < len(rows) - 1 else max(after[0] - 1, 0)
+    (s0, w0), (s1, w1) = rows[start], rows[-1]
+    return (s1 - s0) / max(w1 - w0, 1e-9)
+
+
+def sb3_rate(algo: str, steps: int, warmup: int, settings: dict) -> float:
+    """Env steps/s of SB3's `learn` from step `warmup` to step `warmup + steps`."""
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)
+    if algo == "ppo":
+        env = VecNormalize(make_vec_env(ENV_ID, n_envs=4, seed=0), gamma=0.99)
+        model = sb3.PPO("MlpPolicy", env, n_steps=1024, batch_size=64, n_epochs=10, gamma=0.99,
+                        gae_lambda=0.95, clip_range=0.2, learning_rate=3e-4, max_grad_norm=0.5,
+                        policy_kwargs={"net_arch": {"pi": [64, 128], "vf": [64, 128]}},
+                        device="cpu", seed=0, verbose=0)
+    else:
+        env = make_vec_env(ENV_ID, n_envs=1, seed=0)
+        common = {"buffer_size": 200_000, "learning_starts": warmup, "batch_size": BATCH,
+                  "gamma": 0.99, "train_freq": 1, "device": "cpu", "seed": 0, "verbose": 0,
+                  "policy_kwargs": {"net_arch": [HIDDEN, HIDDEN]}}
+        noise = NormalActionNoise(torch.zeros(ACT).numpy(), 0.3 * torch.ones(ACT).numpy())
+        if algo == "sac":
+            model = sb3.SAC("MlpPolicy", env, learning_rate=3e-4, tau=0.005,
+                            gradient_steps=settings["gradient_steps"], target_entropy=-4.0, **common)
+        elif algo == "td3":
+            model = sb3.TD3("MlpPolicy", env, learning_rate=1e-3, tau=0.05, policy_delay=2,
+                            action_noise=noise, gradient_steps=1, **common)
+        else:
+            model = sb3.DDPG("MlpPolicy", env, learning_rate=1e-3, tau=0.05, action_noise=noise,
+                             gradient_steps=1, **common)
+    class Clock(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= warmup and not hasattr(self, "start"):
+                self.start = (self.num_timesteps, time.perf_counter())
+            return True
+
+    clock = Clock()
+    model.learn(total_timesteps=warmup + steps, callback=clock)
+    first_step, start = clock.start
+    return (model.num_timesteps - first_step) / (time.perf_counter() - start)
+
+
+# schedule name -> (minirl Config settings, SB3 settings, minirl FLOPs/step, SB3 FLOPs/step)
+def schedules(algo: str, warmup: int):
+    if algo == "sac":
+        base = {"learning_starts": warmup}
+        sb3_default = offpolicy_flops(SAC_ACTOR_F, 2, 1, 1, True)
+        return {
+            "SB3 default (1 critic + 1 actor update per step)": (
+                {**base, "critic_updates_per_step": 1}, {"gradient_steps": 1},
+                offpolicy_flops(SAC_ACTOR_F, 2, 1, 1, False), sb3_default),
+            "report (2 critic + 1 actor update per step; SB3: 2 + 2)": (
+                {**base, "critic_updates_per_step": 2}, {"gradient_steps": 2},
+                offpolicy_flops(SAC_ACTOR_F, 2, 2, 1, False), 2 * sb3_default),
+        }
+    if algo == "td3":
+        return {"report = SB3 default (policy delay 2)": (
+            {"learning_starts": warmup}, {}, offpolicy_flops(ACTOR_F, 2, 1, 0.5, False),
+            offpolicy_flops(ACTOR_F, 2, 1, 0.5, True))}
+    if algo == "ddpg":
+        return {"report = SB3 default (1 + 1 update per step)": (
+            {"learning_starts": warmup}, {}, offpolicy_flops(ACTOR_F, 1, 1, 1, False),
+            offpolicy_flops(ACTOR_F, 1, 1, 1, True))}
+    return {"report (4096 steps, 10 epochs, minibatch 64)": ({}, {}, None, None)}
+
+
+def measure(algo, name, settings, sb3_settings, steps, warmup, repeats):
+    rates = {"minirl": [], "sb3": []}
+    for _ in range(repeats):
+        for side, rate in (("minirl", minirl_rate), ("sb3", sb3_rate)):
+            chosen = settings if side == "minirl" else sb3_settings
+            # PPO has no warm-up: it is timed from the end of its first batch.
+            rates[side].append(rate(algo, steps, 4096 if algo == "ppo" else warmup, chosen))
+    return {side: max(values) for side, values in rates.items()}  # best of repeats
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=2000, help="timed env steps after warm-up")
+    parser.add_argument("--warmup", type=int, default=1000, help="env steps before updates start")
+    parser.add_argument("--ppo-steps", type=int, default=16384, help="env steps timed for PPO")
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--algos", default="sac,td3,ddpg,ppo")
+    parser.add_argument("--out", default="build/bench/throughput.json")
+    args = parser.parse_args(argv)
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        print("benchmarks need stable-baselines3: pip install -r benchmarks/requirements.txt",
+              file=sys.stderr)
+        return 2
+    torch.set_num_threads(1)
+    rate = matmul_rate()
+    print(f"matmul [{BATCH}x{HIDDEN}]x[{HIDDEN}x{HIDDEN}] on one thread: {rate / 1e9:.1f} GFLOP/s")
+    rows = []
+    for algo in args.algos.split(","):
+        for name, (settings, sb3_settings, ours_f, theirs_f) in schedules(algo, args.warmup).items():
+            steps = args.ppo_steps if algo == "ppo" else args.steps
+            result = measure(algo, name, settings, sb3_settings, steps, args.warmup, args.repeats)
+            row = {"algo": algo, "schedule": name, "minirl_steps_per_s": result["minirl"],
+                   "sb3_steps_per_s": result["sb3"], "ratio": result["minirl"] / result["sb3"],
+                   "minirl_flops_per_step": ours_f, "sb3_flops_per_step": theirs_f}
+            if ours_f:
+                floor = rate / ours_f  # env steps/s if the matmuls ran at the measured rate
+                row.update(floor_steps_per_s=floor, fraction_of_floor=result["minirl"] / floor)
+            rows.append(row)
+            floor_text = (f"  floor {row['floor_steps_per_s']:.0f}/s (we reach "
+                          f"{row['fraction_of_floor']:.0%})") if ours_f else ""
+            flops_text = (f"  GFLOP/step minirl {ours_f / 1e9:.3f} SB3 {theirs_f / 1e9:.3f}"
+                          if ours_f else "")
+            print(f"{algo:5s} {name}: minirl {result['minirl']:.0f}/s  SB3 {result['sb3']:.0f}/s  "
+                  f"ratio {row['ratio']:.2f}x{floor_text}{flops_text}", flush=True)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"rows": rows, "matmul_flops_per_s": rate, "args": vars(args),
+                               "machine": platform.platform(), "provenance": provenance()},
+                              indent=2) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
