@@ -6,3 +6,9 @@ parts:
     chapters:
       - file: chapters/01_bipedal_walker
       - file: chapters/02_tabular_limits
+  - caption: Off-policy actor-critics
+    numbered: true
+    chapters:
+      - file: chapters/03_ddpg
+      - file: chapters/04_td3
+      - file: chapters/05_sac

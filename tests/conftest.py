@@ -29,6 +29,7 @@ TINY = {
     "sac": ["--hidden-size", "16", "--batch-size", "16", "--learning-starts", "50"],
     "ppo": ["--hidden-sizes", "16,16", "--rollout-steps", "256", "--num-envs", "2", "--epochs", "2"],
     "random": [],
+    "tabular": [],
 }
 
 

@@ -62,7 +62,7 @@ def test_sigkilled_run_resumes_exactly(algo, tmp_path):
     assert all(torch.equal(final[k], expected[k]) for k in expected)
 
 
-@pytest.mark.parametrize("algo", ["random", "ddpg", "td3", "sac", "ppo"])
+@pytest.mark.parametrize("algo", ["random", "tabular", "ddpg", "td3", "sac", "ppo"])
 def test_same_seed_same_metrics(algo, tmp_path):
     for name in ("a", "b"):
         subprocess.run(_train_cmd(algo, tmp_path / name, 2), check=True, capture_output=True)

@@ -23,9 +23,11 @@ REPORT_TABLE_1 = {
 
 
 def repo_root(start: Path | None = None) -> Path:
-    """The repository root: the nearest folder above `start` (or the cwd) with a pyproject.toml."""
+    """The repository root: the nearest folder above `start` (or the cwd) holding src/minirl,
+    else the checkout this package was installed from (an editable install)."""
     here = Path(start or Path.cwd()).resolve()
-    for folder in (here, *here.parents):
+    package_checkout = Path(__file__).resolve().parents[2]
+    for folder in (here, *here.parents, package_checkout):
         if (folder / "pyproject.toml").exists() and (folder / "src" / "minirl").is_dir():
             return folder
     raise FileNotFoundError(f"no minirl repository above {here}")
@@ -95,22 +97,29 @@ def run_summary(path: Path) -> dict:
 
 
 def chapter_run(algo: str, seed: int, use_committed: bool, live_episodes: int,
-                env_id: str = "BipedalWalker-v3", **overrides) -> Path:
+                env_id: str = "BipedalWalker-v3", run_dir: str | Path | None = None,
+                **overrides) -> Path:
     """The run a chapter shows: the committed full run if asked for and present, else a live one.
 
     A live run trains `algo` for `live_episodes` episodes (with any Config `overrides`) into
-    runs/chapters/<env_id>/<algo>/seed<seed>, replacing an earlier live run there.
+    `run_dir`. By default a short run goes to a fresh temporary folder, so that two executions of
+    one chapter (a book build and a test, say) never write into the same run; a full-budget run
+    (the Config's default episodes or more) goes where `minirl train` would put it,
+    runs/<env_id>/<algo>/seed<seed>, and resumes there if it was interrupted.
     """
-    import shutil
+    import tempfile
 
     from minirl import algorithms
 
     committed = committed_run(algo, seed, env_id)
     if use_committed and has_run(committed):
         return committed
-    run_dir = repo_root() / "runs" / "chapters" / env_id / algo / f"seed{seed}"
-    shutil.rmtree(run_dir, ignore_errors=True)
     module = algorithms.get(algo)
+    full_budget = live_episodes >= module.Config.episodes
+    if run_dir is None and full_budget:
+        run_dir = repo_root() / "runs" / env_id / algo / f"seed{seed}"
+    elif run_dir is None:
+        run_dir = Path(tempfile.mkdtemp(prefix=f"minirl-{algo}-seed{seed}-")) / "run"
     config = module.Config(env_id=env_id, seed=seed, episodes=live_episodes,
                            run_dir=str(run_dir), **overrides)
-    return Path(module.train(config))
+    return Path(module.train(config, resume=full_budget))
