@@ -20,7 +20,7 @@ from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
 from minirl.evaluation import torch_policy
-from minirl.nets import CriticEnsemble, adam, frozen, mlp, polyak_update
+from minirl.nets import CriticEnsemble, adam, frozen, gradient_step, mlp, polyak_update
 from minirl.replay import Batch, ReplayBuffer
 from minirl.training import TrainingRun
 
@@ -106,12 +106,6 @@ def actor_loss(batch: Batch, actor: Actor, critic: CriticEnsemble) -> torch.Tens
 # ANCHOR_END: losses
 
 
-def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    optimizer.step()
-
-
 # ANCHOR: train
 def train(config: Config, resume: bool = False):
     """Train DDPG on `config.env_id`; returns the run directory."""
@@ -155,8 +149,8 @@ def train(config: Config, resume: bool = False):
                 if run.env_steps >= config.learning_starts:
                     batch = buffer.sample(config.batch_size)
                     target = td_target(batch, actor_target, critic_target, config.gamma)
-                    _step(critic_optimizer, critic_loss(batch, critic, target))
-                    _step(actor_optimizer, actor_loss(batch, actor, critic))
+                    gradient_step(critic_optimizer, critic_loss(batch, critic, target))
+                    gradient_step(actor_optimizer, actor_loss(batch, actor, critic))
                     polyak_update(critic_target, critic, config.tau)
                     polyak_update(actor_target, actor, config.tau)
                 run.count_step()

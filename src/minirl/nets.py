@@ -78,6 +78,13 @@ def frozen(module: nn.Module):
             p.requires_grad_(True)
 
 
+def gradient_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    """One step of `optimizer` down the gradient of `loss` (gradients cleared first)."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+
+
 def adam(params, lr: float) -> torch.optim.Adam:
     """Adam with the fused kernel where torch has one for the device (CPU and CUDA)."""
     return torch.optim.Adam(params, lr=lr, fused=True)

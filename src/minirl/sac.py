@@ -23,7 +23,7 @@ from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
 from minirl.evaluation import torch_policy
-from minirl.nets import CriticEnsemble, adam, frozen, mlp, polyak_update
+from minirl.nets import CriticEnsemble, adam, frozen, gradient_step, mlp, polyak_update
 from minirl.replay import Batch, ReplayBuffer
 from minirl.training import TrainingRun
 
@@ -153,12 +153,6 @@ def actor_and_alpha_loss(batch: Batch, actor: Actor, critic: CriticEnsemble,
 # ANCHOR_END: losses
 
 
-def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    optimizer.step()
-
-
 # ANCHOR: train
 def train(config: Config, resume: bool = False):
     """Train SAC on `config.env_id`; returns the run directory."""
@@ -199,13 +193,13 @@ def train(config: Config, resume: bool = False):
                         batch = buffer.sample(config.batch_size)
                         target = soft_td_target(batch, actor, critic_target, temperature().detach(),
                                                 config.gamma)
-                        _step(critic_optimizer, critic_loss(batch, critic, target))
+                        gradient_step(critic_optimizer, critic_loss(batch, critic, target))
                         polyak_update(critic_target, critic, config.tau)
                     for _ in range(config.actor_updates_per_step):
                         actor_loss, alpha_loss = actor_and_alpha_loss(
                             batch, actor, critic, temperature, target_entropy)
-                        _step(actor_optimizer, actor_loss)
-                        _step(alpha_optimizer, alpha_loss)
+                        gradient_step(actor_optimizer, actor_loss)
+                        gradient_step(alpha_optimizer, alpha_loss)
                 run.count_step()
             run.end_episode(episode_return, length, alpha=float(temperature().detach()))
         return run.finish(actor)

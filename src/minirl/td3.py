@@ -22,7 +22,7 @@ from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
 from minirl.evaluation import torch_policy
-from minirl.nets import CriticEnsemble, adam, frozen, mlp, polyak_update
+from minirl.nets import CriticEnsemble, adam, frozen, gradient_step, mlp, polyak_update
 from minirl.replay import Batch, ReplayBuffer
 from minirl.training import TrainingRun
 
@@ -127,12 +127,6 @@ def actor_loss(batch: Batch, actor: Actor, critic: CriticEnsemble) -> torch.Tens
 # ANCHOR_END: losses
 
 
-def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    optimizer.step()
-
-
 # ANCHOR: train
 def train(config: Config, resume: bool = False):
     """Train TD3 on `config.env_id`; returns the run directory."""
@@ -177,10 +171,10 @@ def train(config: Config, resume: bool = False):
                     batch = buffer.sample(config.batch_size)
                     target = td_target(batch, actor_target, critic_target, config.gamma,
                                        config.policy_noise, config.noise_clip)
-                    _step(critic_optimizer, critic_loss(batch, critic, target))
+                    gradient_step(critic_optimizer, critic_loss(batch, critic, target))
                     # TD3 idea 2: the actor and the targets follow every policy_delay-th update.
                     if (run.env_steps - config.learning_starts) % config.policy_delay == 0:
-                        _step(actor_optimizer, actor_loss(batch, actor, critic))
+                        gradient_step(actor_optimizer, actor_loss(batch, actor, critic))
                         polyak_update(critic_target, critic, config.tau)
                         polyak_update(actor_target, actor, config.tau)
                 run.count_step()
