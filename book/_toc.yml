@@ -12,3 +12,7 @@ parts:
       - file: chapters/03_ddpg
       - file: chapters/04_td3
       - file: chapters/05_sac
+  - caption: On-policy
+    numbered: true
+    chapters:
+      - file: chapters/06_ppo

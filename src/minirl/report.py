@@ -20,6 +20,9 @@ REPORT_TABLE_1 = {
     "td3": (262.5, 17.9),
     "sac": (312.2, 10.5),
 }
+# Two more of the report's published numbers about PPO, quoted in chapter 6.
+REPORT_PPO_TABLE_3_STEPS = 80_000  # its Table 3 gives PPO "80,000 timesteps" of training
+REPORT_PPO_FINAL_MA = 150  # its Section 5: PPO's 50-episode moving average ends near 150
 
 
 def repo_root(start: Path | None = None) -> Path:
