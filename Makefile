@@ -12,7 +12,7 @@ help:
 	@echo "make book    build the course into book/_build/html (runs the chapters, cached)"
 	@echo "make test    unit tests, then every chapter run by nbval with fast parameters"
 	@echo "make lint    ruff over the package, tests and chapters"
-	@echo "make bench   throughput benchmark"
+	@echo "make bench   throughput of minirl against Stable-Baselines3 (installs SB3 into .venv)"
 	@echo "make clean   remove build outputs (keeps .venv and runs/)"
 
 venv: $(STAMP)
@@ -42,7 +42,9 @@ book: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks chapters
 
+# Stable-Baselines3 is the benchmark's peer only, so it is installed here, not in environment.txt.
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -r benchmarks/requirements.txt
 	$(BIN)/python benchmarks/throughput.py
 
 clean:
