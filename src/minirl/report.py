@@ -126,3 +126,12 @@ def chapter_run(algo: str, seed: int, use_committed: bool, live_episodes: int,
     config = module.Config(env_id=env_id, seed=seed, episodes=live_episodes,
                            run_dir=str(run_dir), **overrides)
     return Path(module.train(config, resume=full_budget))
+
+
+def display_path(path: Path) -> str:
+    """`path` relative to the repository when it lies inside it (results/..., runs/...), else as is."""
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(repo_root()))
+    except ValueError:
+        return str(path)
