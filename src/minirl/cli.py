@@ -15,6 +15,8 @@ import json
 import logging
 import sys
 
+import torch
+
 from minirl import algorithms
 from minirl.config import config_from_dict, field_docs, field_types, parse_value
 from minirl.errors import Diverged, UserError
@@ -81,6 +83,9 @@ def evaluate_command(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.episodes <= 0:
         raise UserError(f"--episodes must be positive, got {args.episodes}")
+    # One observation at a time: a second intra-op thread only adds synchronisation (10x slower
+    # measured here while another run kept the other core busy).
+    torch.set_num_threads(1)
     result = evaluate_run(args.run_dir, episodes=args.episodes, seed=args.seed)
     print(f"{result['algo']} on {result['env_id']}: {result['mean']:.1f} ± {result['std']:.1f} "
           f"over {result['episodes']} episodes (seeds {args.seed}..{args.seed + args.episodes - 1})")
