@@ -17,7 +17,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
-from minirl.errors import UserError
+from minirl.errors import UserError, first_line
 
 _TREE_KEY = "minirl.tree"
 
@@ -76,8 +76,7 @@ def load_state(path: Path):
             tensors = {name: handle.get_tensor(name) for name in handle.keys()}  # noqa: SIM118
         skeleton = json.loads(metadata[_TREE_KEY])
     except (SafetensorError, OSError, ValueError, KeyError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise UserError(f"{path} is not a readable minirl checkpoint: {reason}") from None
+        raise UserError(f"{path} is not a readable minirl checkpoint: {first_line(exc)}") from None
     return _unflatten(skeleton, tensors)
 
 
@@ -95,5 +94,4 @@ def load_weights(path: Path) -> dict[str, torch.Tensor]:
     try:
         return load_file(str(path))
     except (SafetensorError, OSError, ValueError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise UserError(f"{path} is not a readable safetensors file: {reason}") from None
+        raise UserError(f"{path} is not a readable safetensors file: {first_line(exc)}") from None

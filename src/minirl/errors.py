@@ -8,6 +8,12 @@ class UserError(Exception):
     """
 
 
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (its type name if it has none), for one-line errors."""
+    text = str(exc)
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def require(condition: bool, message: str) -> None:
     """Raise `UserError(message)` unless `condition` holds (used to validate configs)."""
     if not condition:

@@ -37,7 +37,7 @@ from minirl import rundir
 from minirl.checkpoint import load_state, save_state, save_weights
 from minirl.config import RunConfig, config_differences
 from minirl.envs import episode_seed, make_env, seed_everything
-from minirl.errors import Diverged, Interrupted, UserError
+from minirl.errors import Diverged, Interrupted, UserError, first_line
 from minirl.provenance import now_utc, provenance
 
 # Progress lines go to the "minirl" logger: the CLI shows them on stderr, a notebook stays quiet.
@@ -230,8 +230,8 @@ class TrainingRun:
                 obj.load_state_dict(state["components"][name])
             rng = state["rng"]
         except (KeyError, TypeError, RuntimeError, ValueError) as exc:
-            raise UserError(f"checkpoint in {self.dir.path} does not match this agent: {exc}"
-                            .splitlines()[0]) from None
+            raise UserError(f"checkpoint in {self.dir.path} does not match this agent: "
+                            f"{first_line(exc)}") from None
         self.episode = self._checkpointed_episode = int(counters["episode"])
         self.env_steps = int(counters["env_steps"])
         self._wall_before = float(counters["wall_seconds"])
