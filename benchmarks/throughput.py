@@ -1,6 +1,7 @@
 """Training throughput of minirl against Stable-Baselines3, configured identically.
 
     python benchmarks/throughput.py [--steps N] [--repeats R] [--algos sac,td3,ddpg,ppo] [--out FILE]
+    python benchmarks/throughput.py --steps 200 --warmup 200 --ppo-steps 4096 --repeats 1  # smoke
 
 For each algorithm and update schedule, minirl and SB3 train on BipedalWalker-v3 with the same
 networks, batch size, buffer, learning start and update schedule, one torch thread each, and are
@@ -14,6 +15,7 @@ FLOPs divided by the matmul rate measured on this machine. The table is written 
 
 import argparse
 import json
+import os
 import platform
 import sys
 import tempfile
@@ -63,6 +65,74 @@ def matmul_rate() -> float:
     return 2.0 * BATCH * HIDDEN * HIDDEN / best
 
 
+# --- the SAC update alone, eager and compiled --------------------------------------------
+def sac_update_of_one_step(compile_losses: bool = False, buffer_rows: int = 10_000):
+    """A function doing what sac.train does per env step in the report's schedule (2 + 1 updates).
+
+    The networks and buffer are built here, the buffer filled with random transitions. With
+    `compile_losses`, SAC's three loss functions go through `torch.compile` first.
+    """
+    import copy
+
+    import numpy as np
+
+    from minirl import sac
+    from minirl.nets import CriticEnsemble, adam, gradient_step, polyak_update
+    from minirl.replay import ReplayBuffer
+
+    ones = np.ones(ACT, dtype=np.float32)
+    actor = sac.Actor(OBS, ACT, (HIDDEN, HIDDEN), -ones, ones)
+    critic = CriticEnsemble(OBS, ACT, (HIDDEN, HIDDEN), n=2)
+    critic_target = copy.deepcopy(critic).requires_grad_(False)
+    temperature = sac.Temperature(1.0)
+    actor_optimizer = adam([{"params": actor.parameters()},
+                            {"params": temperature.parameters(), "lr": 3e-4}], 3e-4)
+    critic_optimizer = adam(critic.parameters(), 3e-4)
+    buffer = ReplayBuffer(OBS, ACT, buffer_rows)
+    rng = np.random.default_rng(0)
+    for _ in range(buffer_rows):
+        buffer.add(rng.standard_normal(OBS), rng.uniform(-1, 1, ACT), float(rng.standard_normal()),
+                   rng.standard_normal(OBS), False)
+    target_fn, critic_fn, actor_fn = sac.soft_td_target, sac.critic_loss, sac.actor_and_alpha_loss
+    if compile_losses:
+        target_fn, critic_fn, actor_fn = (torch.compile(f) for f in (target_fn, critic_fn, actor_fn))
+
+    def update():
+        for _ in range(2):
+            batch = buffer.sample(BATCH)
+            y = target_fn(batch, actor, critic_target, temperature().detach(), 0.99)
+            gradient_step(critic_optimizer, critic_fn(batch, critic, y))
+            polyak_update(critic_target, critic, 0.005)
+        actor_loss, alpha_loss = actor_fn(batch, actor, critic, temperature, -4.0)
+        gradient_step(actor_optimizer, actor_loss + alpha_loss)
+
+    return update
+
+
+def timed(fn, calls: int) -> float:
+    start = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - start) / calls
+
+
+def compile_comparison(calls: int, repeats: int) -> dict:
+    """ms per env step of the SAC update, eager and with compiled losses, and the compile time."""
+    eager = sac_update_of_one_step()
+    eager()
+    start = time.perf_counter()
+    compiled = sac_update_of_one_step(compile_losses=True)
+    for _ in range(3):  # the first calls compile (forward and backward graphs)
+        compiled()
+    compile_seconds = time.perf_counter() - start
+    times = {"eager": [], "compiled": []}
+    for _ in range(repeats):  # alternated, so that both see the same machine
+        times["eager"].append(timed(eager, calls))
+        times["compiled"].append(timed(compiled, calls))
+    return {"eager_ms": min(times["eager"]) * 1e3, "compiled_ms": min(times["compiled"]) * 1e3,
+            "compile_seconds": compile_seconds, "calls": calls, "repeats": repeats}
+
+
 # --- the two sides -----------------------------------------------------------------------
 def minirl_rate(algo: str, steps: int, warmup: int, settings: dict) -> float:
     """Env steps/s between the first episode end after `warmup` steps and the last episode end."""
@@ -76,6 +146,7 @@ def minirl_rate(algo: str, steps: int, warmup: int, settings: dict) -> float:
         module.train(config)
         with open(run_dir / "metrics.csv", newline="") as handle:
             rows = [(int(r["env_steps"]), float(r["wall_seconds"])) for r in csv.DictReader(handle)]
+    rows.insert(0, (0, 0.0))  # the start, for a run too short to end two episodes after warm-up
     after = [i for i, (s, _) in enumerate(rows) if s >= warmup]
     start = after[0] if after[0] < len(rows) - 1 else max(after[0] - 1, 0)
     (s0, w0), (s1, w1) = rows[start], rows[-1]
@@ -148,11 +219,11 @@ def schedules(algo: str, warmup: int):
     return {"report (4096 steps, 10 epochs, minibatch 64)": ({}, {}, None, None)}
 
 
-def measure(algo, name, settings, sb3_settings, steps, warmup, repeats):
-    rates = {"minirl": [], "sb3": []}
+def measure(algo, name, settings, sb3_settings, steps, warmup, repeats, sides):
+    rates = {side: [] for side in sides}
     for _ in range(repeats):
-        for side, rate in (("minirl", minirl_rate), ("sb3", sb3_rate)):
-            chosen = settings if side == "minirl" else sb3_settings
+        for side in sides:
+            rate, chosen = (minirl_rate, settings) if side == "minirl" else (sb3_rate, sb3_settings)
             # PPO has no warm-up: it is timed from the end of its first batch.
             rates[side].append(rate(algo, steps, 4096 if algo == "ppo" else warmup, chosen))
     return {side: max(values) for side, values in rates.items()}  # best of repeats
@@ -165,40 +236,66 @@ def main(argv=None) -> int:
     parser.add_argument("--ppo-steps", type=int, default=16384, help="env steps timed for PPO")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--algos", default="sac,td3,ddpg,ppo")
+    parser.add_argument("--sides", default="minirl,sb3",
+                        help="which implementations to time; minirl alone needs no SB3")
+    parser.add_argument("--compile-calls", type=int, default=200,
+                        help="SAC updates timed eager and compiled (0: skip the comparison)")
     parser.add_argument("--out", default="build/bench/throughput.json")
     args = parser.parse_args(argv)
-    try:
-        import stable_baselines3  # noqa: F401
-    except ImportError:
-        print("benchmarks need stable-baselines3: pip install -r benchmarks/requirements.txt",
-              file=sys.stderr)
+    sides = args.sides.split(",")
+    unknown = sorted(set(sides) - {"minirl", "sb3"}) + sorted(
+        set(args.algos.split(",")) - {"sac", "td3", "ddpg", "ppo"})
+    if unknown:
+        print(f"unknown side or algorithm: {', '.join(unknown)}", file=sys.stderr)
         return 2
+    if "sb3" in sides:
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            print("the SB3 side needs stable-baselines3: pip install -r benchmarks/requirements.txt"
+                  " (or --sides minirl)", file=sys.stderr)
+            return 2
     torch.set_num_threads(1)
+    load_before = os.getloadavg()[0]  # other work on the machine slows both sides alike
+    started = time.perf_counter()
     rate = matmul_rate()
     print(f"matmul [{BATCH}x{HIDDEN}]x[{HIDDEN}x{HIDDEN}] on one thread: {rate / 1e9:.1f} GFLOP/s")
     rows = []
     for algo in args.algos.split(","):
         for name, (settings, sb3_settings, ours_f, theirs_f) in schedules(algo, args.warmup).items():
             steps = args.ppo_steps if algo == "ppo" else args.steps
-            result = measure(algo, name, settings, sb3_settings, steps, args.warmup, args.repeats)
-            row = {"algo": algo, "schedule": name, "minirl_steps_per_s": result["minirl"],
-                   "sb3_steps_per_s": result["sb3"], "ratio": result["minirl"] / result["sb3"],
-                   "minirl_flops_per_step": ours_f, "sb3_flops_per_step": theirs_f}
-            if ours_f:
+            result = measure(algo, name, settings, sb3_settings, steps, args.warmup, args.repeats,
+                             sides)
+            row = {"algo": algo, "schedule": name, "minirl_steps_per_s": result.get("minirl"),
+                   "sb3_steps_per_s": result.get("sb3"), "minirl_flops_per_step": ours_f,
+                   "sb3_flops_per_step": theirs_f}
+            text = [f"{algo:5s} {name}:"] + [f"{side} {result[side]:.0f}/s" for side in sides]
+            if len(result) == 2:
+                row["ratio"] = result["minirl"] / result["sb3"]
+                text.append(f"ratio {row['ratio']:.2f}x")
+            if ours_f and "minirl" in result:
                 floor = rate / ours_f  # env steps/s if the matmuls ran at the measured rate
                 row.update(floor_steps_per_s=floor, fraction_of_floor=result["minirl"] / floor)
+                text.append(f"floor {floor:.0f}/s (minirl reaches {row['fraction_of_floor']:.0%})")
+            if ours_f:
+                text.append(f"GFLOP/step minirl {ours_f / 1e9:.3f} SB3 {theirs_f / 1e9:.3f}")
             rows.append(row)
-            floor_text = (f"  floor {row['floor_steps_per_s']:.0f}/s (we reach "
-                          f"{row['fraction_of_floor']:.0%})") if ours_f else ""
-            flops_text = (f"  GFLOP/step minirl {ours_f / 1e9:.3f} SB3 {theirs_f / 1e9:.3f}"
-                          if ours_f else "")
-            print(f"{algo:5s} {name}: minirl {result['minirl']:.0f}/s  SB3 {result['sb3']:.0f}/s  "
-                  f"ratio {row['ratio']:.2f}x{floor_text}{flops_text}", flush=True)
+            print("  ".join(text), flush=True)
+    compiled = None
+    if args.compile_calls:
+        compiled = compile_comparison(args.compile_calls, args.repeats)
+        print(f"SAC update per env step: eager {compiled['eager_ms']:.2f} ms, compiled losses "
+              f"{compiled['compiled_ms']:.2f} ms ({compiled['eager_ms'] / compiled['compiled_ms']:.2f}x)"
+              f", compile time {compiled['compile_seconds']:.0f} s", flush=True)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows, "matmul_flops_per_s": rate, "args": vars(args),
-                               "machine": platform.platform(), "provenance": provenance()},
-                              indent=2) + "\n")
+                               "torch_compile": compiled,
+                               "load_average_before": load_before,
+                               "load_average_after": os.getloadavg()[0],
+                               "wall_seconds": time.perf_counter() - started,
+                               "machine": platform.platform(),
+                               "provenance": provenance()}, indent=2) + "\n")
     print(f"wrote {out}")
     return 0
 

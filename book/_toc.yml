@@ -16,3 +16,6 @@ parts:
     numbered: true
     chapters:
       - file: chapters/06_ppo
+  - caption: Appendix
+    chapters:
+      - file: chapters/07_making_it_fast

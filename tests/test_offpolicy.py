@@ -10,7 +10,7 @@ from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 from minirl import ddpg, rundir, sac, td3
 from minirl.checkpoint import load_state
-from minirl.nets import CriticEnsemble, EnsembleLinear, polyak_update
+from minirl.nets import CriticEnsemble, EnsembleLinear, adam, polyak_update
 from minirl.replay import Batch, ReplayBuffer
 
 LOW, HIGH = -np.ones(2, np.float32), np.ones(2, np.float32)
@@ -37,6 +37,37 @@ def test_ensemble_members_are_independent_linear_layers():
     out = layer(x)
     for i in range(2):
         assert torch.allclose(out[i], x @ layer.weight[i] + layer.bias[i], atol=1e-6)
+
+
+def _adam_steps(make_optimizer, steps=6, lr_schedule=(3e-4, 1e-4), state=None):
+    """Train a small critic ensemble a few steps; returns (parameters, optimizer)."""
+    torch.manual_seed(0)
+    net = CriticEnsemble(3, 2, (8,), n=2)
+    optimizer = make_optimizer(net.parameters())
+    if state is not None:
+        optimizer.load_state_dict(state)
+    for step in range(steps):
+        optimizer.param_groups[0]["lr"] = lr_schedule[step % 2]  # a changing rate is honoured
+        optimizer.zero_grad(set_to_none=True)
+        net(torch.randn(16, 3), torch.randn(16, 2)).pow(2).mean().backward()
+        optimizer.step()
+    return [p.detach().clone() for p in net.parameters()], optimizer
+
+
+def test_fused_adam_fast_path_matches_torch_adam():
+    ours, ours_opt = _adam_steps(lambda params: adam(params, 1e-3))
+    torch_, torch_opt = _adam_steps(lambda params: torch.optim.Adam(params, lr=1e-3, fused=True))
+    assert ours_opt._state_lists is not None  # the fast path was taken after the first step
+    assert all(torch.equal(a, b) for a, b in zip(ours, torch_, strict=True))
+    # Its state is Adam's own: torch's optimiser resumes from it, and it from torch's.
+    assert all(torch.equal(a["exp_avg"], b["exp_avg"]) for a, b in
+               zip(ours_opt.state_dict()["state"].values(),
+                   torch_opt.state_dict()["state"].values(), strict=True))
+    saved = torch_opt.state_dict()  # copied for each: loading shares, and steps mutate, tensors
+    resumed, _ = _adam_steps(lambda params: adam(params, 1e-3), state=copy.deepcopy(saved))
+    reference, _ = _adam_steps(lambda params: torch.optim.Adam(params, lr=1e-3, fused=True),
+                               state=copy.deepcopy(saved))
+    assert all(torch.equal(a, b) for a, b in zip(resumed, reference, strict=True))
 
 
 def test_clipped_double_q_target_takes_the_smaller_critic():

@@ -24,6 +24,7 @@ from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
 from minirl.evaluation import torch_policy
+from minirl.nets import adam
 from minirl.normalize import RewardScaler, RunningMeanStd
 from minirl.training import TrainingRun
 from minirl.vecenv import SeededVectorEnv
@@ -117,7 +118,9 @@ class GaussianPolicy(nn.Module):
         return self.obs_norm(obs).float() if self.normalize else obs
 
     def distribution(self, features: torch.Tensor) -> torch.distributions.Normal:
-        return torch.distributions.Normal(self.mean(features), self.log_std.exp())
+        # validate_args=False: skip the argument checks torch repeats on every construction.
+        return torch.distributions.Normal(self.mean(features), self.log_std.exp(),
+                                          validate_args=False)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action used for evaluation: the mean (clipped by the caller)."""
@@ -190,7 +193,7 @@ def train(config: Config, resume: bool = False):
         value = _mlp(obs_dim, config.hidden_sizes, 1, 1.0, config.orthogonal_init)
         reward_scaler = RewardScaler(config.num_envs, config.gamma)
         optimizer = torch.optim.Adam([*policy.parameters(), *value.parameters()],
-                                     lr=config.learning_rate, eps=1e-5)
+                                     lr=config.learning_rate, eps=1e-5)  # eps 1e-5: Huang et al. 2022, detail 3
         episode_returns = EpisodeTotals(config.num_envs)
         run.start(extra_metrics=("log_std",), policy=policy, value=value, optimizer=optimizer,
                   reward_scaler=reward_scaler, envs=envs, episode_returns=episode_returns)

@@ -52,7 +52,7 @@ class ReplayBuffer:
     def sample(self, batch_size: int) -> Batch:
         """A uniform random batch (with replacement), drawn from torch's seeded generator."""
         index = torch.randint(0, self.size, (batch_size,), device=self.device)
-        rows = self._storage[index]
+        rows = torch.index_select(self._storage, 0, index)  # one gather of whole rows
         o, a = self.obs_dim, self.act_dim
         return Batch(rows[:, :o], rows[:, o:o + a], rows[:, o + a], rows[:, o + a + 1:2 * o + a + 1],
                      rows[:, -1])

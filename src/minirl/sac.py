@@ -166,13 +166,15 @@ def train(config: Config, resume: bool = False):
         critic_target = copy.deepcopy(critic).requires_grad_(False)
         temperature = Temperature(config.initial_alpha).to(device)
         target_entropy = -act_dim if config.target_entropy is None else config.target_entropy
-        actor_optimizer = adam(actor.parameters(), config.actor_lr)
+        # One optimiser steps the actor and the temperature, each parameter group at its own rate.
+        actor_optimizer = adam([{"params": actor.parameters()},
+                                {"params": temperature.parameters(), "lr": config.alpha_lr}],
+                               config.actor_lr)
         critic_optimizer = adam(critic.parameters(), config.critic_lr)
-        alpha_optimizer = adam(temperature.parameters(), config.alpha_lr)
         buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, device=config.device)
         run.start(extra_metrics=("alpha",), actor=actor, critic=critic, critic_target=critic_target,
                   temperature=temperature, actor_optimizer=actor_optimizer,
-                  critic_optimizer=critic_optimizer, alpha_optimizer=alpha_optimizer, buffer=buffer)
+                  critic_optimizer=critic_optimizer, buffer=buffer)
 
         while run.budget_left():
             obs, _ = env.reset(seed=run.episode_seed())
@@ -198,8 +200,9 @@ def train(config: Config, resume: bool = False):
                     for _ in range(config.actor_updates_per_step):
                         actor_loss, alpha_loss = actor_and_alpha_loss(
                             batch, actor, critic, temperature, target_entropy)
-                        gradient_step(actor_optimizer, actor_loss)
-                        gradient_step(alpha_optimizer, alpha_loss)
+                        # The two losses share no parameter (each detaches what it takes from
+                        # the other), so one backward pass through their sum gives both gradients.
+                        gradient_step(actor_optimizer, actor_loss + alpha_loss)
                 run.count_step()
             run.end_episode(episode_return, length, alpha=float(temperature().detach()))
         return run.finish(actor)
