@@ -162,6 +162,7 @@ def sb3_rate(algo: str, steps: int, warmup: int, settings: dict) -> float:
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(1)
+    torch.set_flush_denormal(False)  # PyTorch's default, which SB3 keeps (minirl's runs set it on)
     if algo == "ppo":
         env = VecNormalize(make_vec_env(ENV_ID, n_envs=4, seed=0), gamma=0.99)
         model = sb3.PPO("MlpPolicy", env, n_steps=1024, batch_size=64, n_epochs=10, gamma=0.99,

@@ -41,6 +41,8 @@ class RunConfig:
     """Torch device for the networks ("cpu" or "cuda")."""
     torch_threads: int = 1
     """Torch intra-op threads; one per run lets two runs share a 2-core machine."""
+    flush_denormal: bool = True
+    """Treat subnormal floats (below 1.2e-38) as zero on the CPU: they make every kernel slow."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):

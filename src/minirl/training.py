@@ -57,6 +57,10 @@ class TrainingRun:
         # Make the env before writing anything, so that a bad env id leaves no directory behind.
         self.env = make_env(config.env_id)
         torch.set_num_threads(config.torch_threads)
+        # Subnormal numbers (Adam's squared-gradient averages of idle units decay into them)
+        # take a slow path in the CPU's floating-point unit; flushing them to zero makes the
+        # kernels that touch them many times faster (the appendix "Making it fast" measures it).
+        torch.set_flush_denormal(config.flush_denormal)
         seed_everything(config.seed)
         self.env.action_space.seed(config.seed)
         self.episode = 0  # episodes finished
