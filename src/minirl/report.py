@@ -99,6 +99,22 @@ def run_summary(path: Path) -> dict:
     }
 
 
+def committed_seeds(algo: str, seeds=range(10), env_id: str = "BipedalWalker-v3") -> pd.DataFrame:
+    """run_summary of every committed, evaluated run of `algo` among `seeds`, one row per seed.
+
+    With its last line, the mean and the standard deviation of the evaluation means: the spread
+    between agents, the quantity the report's Table 1 gives for its five.
+    """
+    rows = [run_summary(path) for path in (committed_run(algo, s, env_id) for s in seeds)
+            if has_run(path) and load_eval(path) is not None]
+    table = pd.DataFrame(rows, columns=["seed", "eval mean", "eval std", "episodes", "env steps",
+                                        "train minutes", "commit"]).set_index("seed")
+    if len(table) >= 2:
+        table.loc["over seeds: mean, std of the means"] = {"eval mean": table["eval mean"].mean(),
+                                        "eval std": table["eval mean"].std()}
+    return table
+
+
 def chapter_run(algo: str, seed: int, use_committed: bool, live_episodes: int,
                 env_id: str = "BipedalWalker-v3", run_dir: str | Path | None = None,
                 **overrides) -> Path:
