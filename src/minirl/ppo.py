@@ -24,7 +24,6 @@ from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
 from minirl.evaluation import torch_policy
-from minirl.nets import adam
 from minirl.normalize import RewardScaler, RunningMeanStd
 from minirl.training import TrainingRun
 from minirl.vecenv import SeededVectorEnv
