@@ -117,20 +117,34 @@ def timed(fn, calls: int) -> float:
 
 
 def compile_comparison(calls: int, repeats: int) -> dict:
-    """ms per env step of the SAC update, eager and with compiled losses, and the compile time."""
-    eager = sac_update_of_one_step()
-    eager()
-    start = time.perf_counter()
-    compiled = sac_update_of_one_step(compile_losses=True)
-    for _ in range(3):  # the first calls compile (forward and backward graphs)
-        compiled()
-    compile_seconds = time.perf_counter() - start
-    times = {"eager": [], "compiled": []}
-    for _ in range(repeats):  # alternated, so that both see the same machine
-        times["eager"].append(timed(eager, calls))
-        times["compiled"].append(timed(compiled, calls))
+    """ms per env step of the SAC update, eager and with compiled losses, and the compile time.
+
+    Inductor keeps compiled code in an on-disk cache between processes; an empty one, made for
+    this measurement and removed after it, gives the compile time a fresh machine pays.
+    """
+    previous = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
+    with tempfile.TemporaryDirectory(prefix="minirl-inductor-") as cache:
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = cache
+        try:
+            eager = sac_update_of_one_step()
+            eager()
+            start = time.perf_counter()
+            compiled = sac_update_of_one_step(compile_losses=True)
+            for _ in range(3):  # the first calls compile (forward and backward graphs)
+                compiled()
+            compile_seconds = time.perf_counter() - start
+            times = {"eager": [], "compiled": []}
+            for _ in range(repeats):  # alternated, so that both see the same machine
+                times["eager"].append(timed(eager, calls))
+                times["compiled"].append(timed(compiled, calls))
+        finally:
+            if previous is None:
+                os.environ.pop("TORCHINDUCTOR_CACHE_DIR", None)
+            else:
+                os.environ["TORCHINDUCTOR_CACHE_DIR"] = previous
     return {"eager_ms": min(times["eager"]) * 1e3, "compiled_ms": min(times["compiled"]) * 1e3,
-            "compile_seconds": compile_seconds, "calls": calls, "repeats": repeats}
+            "compile_seconds": compile_seconds, "compile_cache": "empty", "calls": calls,
+            "repeats": repeats}
 
 
 # --- the two sides -----------------------------------------------------------------------
