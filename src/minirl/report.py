@@ -58,6 +58,18 @@ def load_config(path: Path) -> dict:
     return json.loads((Path(path) / "config.json").read_text())
 
 
+def glue_value(name: str, value) -> None:
+    """Keep `value` for a chapter's text (the {glue:text} and {glue:md} roles of MyST-NB).
+
+    A number is kept as a plain float, so that a format spec such as `:.1f` applies to it; a
+    string or an IPython Markdown object is kept as it is.
+    """
+    from myst_nb import glue  # the book's notebook layer; only chapters call this
+
+    keep = isinstance(value, str) or hasattr(value, "_repr_markdown_")
+    glue(name, value if keep else float(value), display=False)
+
+
 def moving_average(values, window: int = 50) -> np.ndarray:
     """Mean of the last `window` values at each point (fewer at the start), as in the report's plots."""
     return pd.Series(values).rolling(window, min_periods=1).mean().to_numpy()
