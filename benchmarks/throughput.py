@@ -273,8 +273,8 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     load_before = os.getloadavg()[0]  # other work on the machine slows both sides alike
     started = time.perf_counter()
-    rate = matmul_rate()
-    print(f"matmul [{BATCH}x{HIDDEN}]x[{HIDDEN}x{HIDDEN}] on one thread: {rate / 1e9:.1f} GFLOP/s")
+    rate_before = matmul_rate()
+    print(f"matmul [{BATCH}x{HIDDEN}]x[{HIDDEN}x{HIDDEN}] on one thread: {rate_before / 1e9:.1f} GFLOP/s")
     rows = []
     for algo in args.algos.split(","):
         for name, (settings, sb3_settings, ours_f, theirs_f) in schedules(algo, args.warmup).items():
@@ -288,10 +288,6 @@ def main(argv=None) -> int:
             if len(result) == 2:
                 row["ratio"] = result["minirl"] / result["sb3"]
                 text.append(f"ratio {row['ratio']:.2f}x")
-            if ours_f and "minirl" in result:
-                floor = rate / ours_f  # env steps/s if the matmuls ran at the measured rate
-                row.update(floor_steps_per_s=floor, fraction_of_floor=result["minirl"] / floor)
-                text.append(f"floor {floor:.0f}/s (minirl reaches {row['fraction_of_floor']:.0%})")
             if ours_f:
                 text.append(f"GFLOP/step minirl {ours_f / 1e9:.3f} SB3 {theirs_f / 1e9:.3f}")
             rows.append(row)
@@ -302,9 +298,20 @@ def main(argv=None) -> int:
         print(f"SAC update per env step: eager {compiled['eager_ms']:.2f} ms, compiled losses "
               f"{compiled['compiled_ms']:.2f} ms ({compiled['eager_ms'] / compiled['compiled_ms']:.2f}x)"
               f", compile time {compiled['compile_seconds']:.0f} s", flush=True)
+    # The floor uses the better of two matmul measurements, at the start and at the end: a rate
+    # measured while the machine was briefly busy would make the floor look easy to reach.
+    rate = max(rate_before, matmul_rate())
+    print(f"floor at {rate / 1e9:.1f} GFLOP/s (the better of the start and the end):")
+    for row in rows:
+        if row["minirl_flops_per_step"] and row["minirl_steps_per_s"]:
+            floor = rate / row["minirl_flops_per_step"]  # env steps/s at the measured rate
+            row.update(floor_steps_per_s=floor, fraction_of_floor=row["minirl_steps_per_s"] / floor)
+            print(f"  {row['algo']:5s} {row['schedule']}: floor {floor:.0f}/s, minirl reaches "
+                  f"{row['fraction_of_floor']:.0%}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows, "matmul_flops_per_s": rate, "args": vars(args),
+    out.write_text(json.dumps({"rows": rows, "matmul_flops_per_s": rate,
+                               "matmul_flops_per_s_start": rate_before, "args": vars(args),
                                "torch_compile": compiled,
                                "load_average_before": load_before,
                                "load_average_after": os.getloadavg()[0],
