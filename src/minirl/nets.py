@@ -94,11 +94,11 @@ class FusedAdam(torch.optim.Adam):
     change between steps, so they are gathered after the first step (which torch's own code does,
     creating the state) and handed to the same kernel, `torch._fused_adam_`, directly. The
     arithmetic, `state_dict()` and `load_state_dict()` are Adam's own, so results and checkpoints
-    are unchanged (tests/test_infrastructure.py checks both).
+    are unchanged (tests/test_offpolicy.py checks both).
     """
 
-    def __init__(self, params, lr: float, eps: float = 1e-8):
-        super().__init__(params, lr=lr, eps=eps, fused=True)
+    def __init__(self, params, lr: float):
+        super().__init__(params, lr=lr, fused=True)
         self._state_lists = None  # per param group: (params, exp_avgs, exp_avg_sqs, steps)
 
     def load_state_dict(self, state_dict: dict) -> None:
@@ -135,6 +135,6 @@ class FusedAdam(torch.optim.Adam):
         self._state_lists = lists
 
 
-def adam(params, lr: float, eps: float = 1e-8) -> FusedAdam:
+def adam(params, lr: float) -> FusedAdam:
     """Adam with the fused kernel (CPU and CUDA) and the cached fast path of `FusedAdam`."""
-    return FusedAdam(params, lr=lr, eps=eps)
+    return FusedAdam(params, lr=lr)

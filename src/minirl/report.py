@@ -117,8 +117,9 @@ def committed_seeds(algo: str, seeds=range(10), env_id: str = "BipedalWalker-v3"
     With its last line, the mean and the standard deviation of the evaluation means: the spread
     between agents, the quantity the report's Table 1 gives for its five.
     """
-    rows = [run_summary(path) for path in (committed_run(algo, s, env_id) for s in seeds)
-            if has_run(path) and load_eval(path) is not None]
+    summaries = (run_summary(path) for path in (committed_run(algo, s, env_id) for s in seeds)
+                 if has_run(path))
+    rows = [summary for summary in summaries if summary["eval mean"] is not None]
     table = pd.DataFrame(rows, columns=["seed", "eval mean", "eval std", "episodes", "env steps",
                                         "train minutes", "commit"]).set_index("seed")
     if len(table) >= 2:
