@@ -51,6 +51,16 @@ def offpolicy_flops(actor_f: float, critics: int, critic_updates: float, actor_u
     return critic_updates * critic_update + actor_updates * actor_update
 
 
+def l2_cache_bytes() -> int | None:
+    """Size of one core's second-level cache, from Linux's sysfs (None where it cannot be read)."""
+    try:
+        text = Path("/sys/devices/system/cpu/cpu0/cache/index2/size").read_text().strip()
+    except OSError:
+        return None
+    units = {"K": 1024, "M": 1024**2}
+    return int(text[:-1]) * units[text[-1]] if text[-1] in units else int(text)
+
+
 def matmul_rate() -> float:
     """FLOP/s of a [128, 256] x [256, 256] float32 matmul on one thread, the update's main shape."""
     a, b = torch.randn(BATCH, HIDDEN), torch.randn(HIDDEN, HIDDEN)
@@ -66,12 +76,16 @@ def matmul_rate() -> float:
 
 
 # --- the SAC update alone, eager and compiled --------------------------------------------
-def sac_update_of_one_step(compile_losses: bool = False, buffer_rows: int = 10_000):
+def sac_update_of_one_step(compile_losses: bool = False, buffer_rows: int = 10_000,
+                           bf16: bool = False):
     """A function doing what sac.train does per env step in the report's schedule (2 + 1 updates).
 
     The networks and buffer are built here, the buffer filled with random transitions. With
-    `compile_losses`, SAC's three loss functions go through `torch.compile` first.
+    `compile_losses`, SAC's three loss functions go through `torch.compile` first; with `bf16`,
+    the losses and their backward passes run under bfloat16 autocast (weights and optimiser stay
+    float32).
     """
+    import contextlib
     import copy
 
     import numpy as np
@@ -97,13 +111,19 @@ def sac_update_of_one_step(compile_losses: bool = False, buffer_rows: int = 10_0
     if compile_losses:
         target_fn, critic_fn, actor_fn = (torch.compile(f) for f in (target_fn, critic_fn, actor_fn))
 
+    precision = ((lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if bf16
+                 else contextlib.nullcontext)
+
     def update():
         for _ in range(2):
             batch = buffer.sample(BATCH)
-            y = target_fn(batch, actor, critic_target, temperature().detach(), 0.99)
-            gradient_step(critic_optimizer, critic_fn(batch, critic, y))
+            with precision():
+                y = target_fn(batch, actor, critic_target, temperature().detach(), 0.99)
+                loss = critic_fn(batch, critic, y)
+            gradient_step(critic_optimizer, loss)
             polyak_update(critic_target, critic, 0.005)
-        actor_loss, alpha_loss = actor_fn(batch, actor, critic, temperature, -4.0)
+        with precision():
+            actor_loss, alpha_loss = actor_fn(batch, actor, critic, temperature, -4.0)
         gradient_step(actor_optimizer, actor_loss + alpha_loss)
 
     return update
@@ -145,6 +165,82 @@ def compile_comparison(calls: int, repeats: int) -> dict:
     return {"eager_ms": min(times["eager"]) * 1e3, "compiled_ms": min(times["compiled"]) * 1e3,
             "compile_seconds": compile_seconds, "compile_cache": "empty", "calls": calls,
             "repeats": repeats}
+
+
+def bf16_comparison(calls: int, repeats: int) -> dict:
+    """ms per env step of the SAC update in float32 and under bfloat16 autocast, alternated.
+
+    This CPU multiplies bfloat16 matrices several times faster than float32 ones (AMX), so
+    autocast is the obvious next lever; whether it pays depends on what the casts cost.
+    """
+    plain, autocast = sac_update_of_one_step(), sac_update_of_one_step(bf16=True)
+    plain(), autocast()
+    times = {"float32": [], "bf16": []}
+    for _ in range(repeats):
+        times["float32"].append(timed(plain, calls))
+        times["bf16"].append(timed(autocast, calls))
+    return {"float32_ms": min(times["float32"]) * 1e3, "bf16_autocast_ms": min(times["bf16"]) * 1e3,
+            "calls": calls, "repeats": repeats}
+
+
+MATMUL_OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
+
+
+def sac_time_split(calls: int) -> dict:
+    """Where the SAC update's time goes: matrix products against everything else, per env step.
+
+    The profiler sums the time spent inside each matmul kernel (its self time); the rest is the
+    element-wise operations, autograd, the optimiser and Python. The profiler slows the small
+    operations down more than the large ones, so the total is taken from an unprofiled timing
+    and the matmul share is an upper bound.
+    """
+    from torch.profiler import ProfilerActivity, profile
+
+    update = sac_update_of_one_step()
+    for _ in range(10):
+        update()
+    total = min(timed(update, calls) for _ in range(2))
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(calls):
+            update()
+    matmul_us = sum(e.self_cpu_time_total for e in prof.key_averages() if e.key in MATMUL_OPS)
+    matmul = matmul_us / 1e6 / calls
+    flops = offpolicy_flops(SAC_ACTOR_F, 2, 2, 1, False)
+    return {"update_ms": total * 1e3, "matmul_ms": matmul * 1e3,
+            "other_ms": max(total - matmul, 0.0) * 1e3, "matmul_flops_per_s_in_update": flops / matmul,
+            "calls": calls}
+
+
+def env_rate(num_envs: int, steps: int) -> float:
+    """Env steps/s of the walker alone with random actions, stepped as minirl's training does.
+
+    One copy through `make_env` (the off-policy agents) or `num_envs` copies through
+    `SeededVectorEnv` (PPO). An agent that steps the environment and learns on the same thread
+    cannot run faster than this.
+    """
+    import numpy as np
+
+    from minirl.envs import make_env
+    from minirl.vecenv import SeededVectorEnv
+
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, num_envs, ACT)).astype(np.float32)
+    if num_envs == 1:
+        env = make_env(ENV_ID)
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action[0])
+            if terminated or truncated:
+                env.reset()
+    else:
+        env = SeededVectorEnv(ENV_ID, num_envs, base_seed=0)
+        env.reset()
+        start = time.perf_counter()
+        for action in actions:
+            env.step(action)
+    seconds = time.perf_counter() - start
+    env.close()
+    return steps * num_envs / seconds
 
 
 # --- the two sides -----------------------------------------------------------------------
@@ -234,6 +330,31 @@ def schedules(algo: str, warmup: int):
     return {"report (4096 steps, 10 epochs, minibatch 64)": ({}, {}, None, None)}
 
 
+# The issue's goals: minirl at this multiple of SB3's rate (and, off-policy, within 1.5x of the
+# floor), at the same schedule on the same machine.
+GOAL_RATIO = {"sac": 3.0, "td3": 3.0, "ddpg": 3.0, "ppo": 2.0}
+PPO_ENVS = 4
+
+
+def add_bounds(row: dict, env_steps_per_s: float, matmul_flops_per_s: float) -> None:
+    """The fastest rate possible on one thread, and what the goal asks of it, added to `row`.
+
+    Off-policy, each env step costs an environment step plus the update's matrix products; at
+    best, with no other overhead at all, that is 1 / (1 / env rate + FLOPs / matmul rate). PPO's
+    update is small next to its rollout, so its bound is the environment's own rate.
+    """
+    row["env_steps_per_s"] = env_steps_per_s
+    if row["minirl_flops_per_step"]:
+        bound = 1.0 / (1.0 / env_steps_per_s + row["minirl_flops_per_step"] / matmul_flops_per_s)
+    else:
+        bound = env_steps_per_s
+    row["bound_steps_per_s"] = bound
+    row["goal_ratio"] = GOAL_RATIO[row["algo"]]
+    if row.get("sb3_steps_per_s"):
+        row["goal_steps_per_s"] = row["goal_ratio"] * row["sb3_steps_per_s"]
+        row["goal_share_of_bound"] = row["goal_steps_per_s"] / bound  # above 1: out of reach
+
+
 def measure(algo, name, settings, sb3_settings, steps, warmup, repeats, sides):
     rates = {side: [] for side in sides}
     for _ in range(repeats):
@@ -254,7 +375,10 @@ def main(argv=None) -> int:
     parser.add_argument("--sides", default="minirl,sb3",
                         help="which implementations to time; minirl alone needs no SB3")
     parser.add_argument("--compile-calls", type=int, default=200,
-                        help="SAC updates timed eager and compiled (0: skip the comparison)")
+                        help="SAC updates timed per variant: eager, compiled, bfloat16 autocast, "
+                             "and profiled (0: skip these comparisons)")
+    parser.add_argument("--env-steps", type=int, default=4000,
+                        help="steps of the environment alone, timed for the one-thread bound")
     parser.add_argument("--out", default="build/bench/throughput.json")
     args = parser.parse_args(argv)
     sides = args.sides.split(",")
@@ -292,12 +416,23 @@ def main(argv=None) -> int:
                 text.append(f"GFLOP/step minirl {ours_f / 1e9:.3f} SB3 {theirs_f / 1e9:.3f}")
             rows.append(row)
             print("  ".join(text), flush=True)
-    compiled = None
+    compiled = bf16 = split = None
     if args.compile_calls:
         compiled = compile_comparison(args.compile_calls, args.repeats)
         print(f"SAC update per env step: eager {compiled['eager_ms']:.2f} ms, compiled losses "
               f"{compiled['compiled_ms']:.2f} ms ({compiled['eager_ms'] / compiled['compiled_ms']:.2f}x)"
               f", compile time {compiled['compile_seconds']:.0f} s", flush=True)
+        bf16 = bf16_comparison(args.compile_calls, args.repeats)
+        print(f"SAC update per env step: float32 {bf16['float32_ms']:.2f} ms, bfloat16 autocast "
+              f"{bf16['bf16_autocast_ms']:.2f} ms "
+              f"({bf16['float32_ms'] / bf16['bf16_autocast_ms']:.2f}x)", flush=True)
+        split = sac_time_split(args.compile_calls)
+        print(f"SAC update per env step: {split['update_ms']:.2f} ms, of which matrix products "
+              f"{split['matmul_ms']:.2f} ms ({split['matmul_flops_per_s_in_update'] / 1e9:.0f} "
+              f"GFLOP/s inside the update), everything else {split['other_ms']:.2f} ms", flush=True)
+    env_rates = {n: env_rate(n, max(args.env_steps // n, 1)) for n in (1, PPO_ENVS)}
+    print(f"{ENV_ID} alone, random actions: {env_rates[1]:.0f} steps/s (1 copy), "
+          f"{env_rates[PPO_ENVS]:.0f} steps/s ({PPO_ENVS} copies, PPO's vector env)", flush=True)
     # The floor uses the better of two matmul measurements, at the start and at the end: a rate
     # measured while the machine was briefly busy would make the floor look easy to reach.
     rate = max(rate_before, matmul_rate())
@@ -308,15 +443,26 @@ def main(argv=None) -> int:
             row.update(floor_steps_per_s=floor, fraction_of_floor=row["minirl_steps_per_s"] / floor)
             print(f"  {row['algo']:5s} {row['schedule']}: floor {floor:.0f}/s, minirl reaches "
                   f"{row['fraction_of_floor']:.0%}")
+    print("one-thread bound (environment plus matrix products at the floor, nothing else) "
+          "against the goal:")
+    for row in rows:
+        add_bounds(row, env_rates[PPO_ENVS if row["algo"] == "ppo" else 1], rate)
+        text = f"  {row['algo']:5s} {row['schedule']}: bound {row['bound_steps_per_s']:.0f}/s"
+        if "goal_steps_per_s" in row:
+            text += (f", goal {row['goal_ratio']:.0f}x SB3 = {row['goal_steps_per_s']:.0f}/s "
+                     f"({row['goal_share_of_bound']:.0%} of the bound)")
+        print(text)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows, "matmul_flops_per_s": rate,
                                "matmul_flops_per_s_start": rate_before, "args": vars(args),
-                               "torch_compile": compiled,
+                               "torch_compile": compiled, "bf16_autocast": bf16,
+                               "sac_time_split": split, "env_steps_per_s": env_rates,
                                "load_average_before": load_before,
                                "load_average_after": os.getloadavg()[0],
                                "wall_seconds": time.perf_counter() - started,
                                "machine": platform.platform(),
+                               "l2_cache_bytes": l2_cache_bytes(),
                                "provenance": provenance()}, indent=2) + "\n")
     print(f"wrote {out}")
     return 0

@@ -22,7 +22,7 @@ def test_throughput_benchmark_smoke(tmp_path):
     sides = "minirl,sb3" if importlib.util.find_spec("stable_baselines3") else "minirl"
     out = tmp_path / "throughput.json"
     code = _load_benchmark().main(["--steps", "150", "--warmup", "150", "--ppo-steps", "4096",
-                                   "--repeats", "1", "--sides", sides, "--compile-calls", "2",
+                                   "--repeats", "1", "--sides", sides, "--compile-calls", "2", "--env-steps", "40",
                                    "--out", str(out)])
     assert code == 0
     table = json.loads(out.read_text())
@@ -31,10 +31,28 @@ def test_throughput_benchmark_smoke(tmp_path):
         assert row["minirl_steps_per_s"] > 0
         if row["algo"] != "ppo":
             assert 0 < row["fraction_of_floor"]
+        # The one-thread bound can be no faster than the environment alone.
+        assert 0 < row["bound_steps_per_s"] <= row["env_steps_per_s"]
         if "sb3" in sides:
             assert row["sb3_steps_per_s"] > 0 and row["ratio"] > 0
+            assert row["goal_steps_per_s"] == row["goal_ratio"] * row["sb3_steps_per_s"]
     assert table["matmul_flops_per_s"] > 1e8
     assert table["torch_compile"]["eager_ms"] > 0 and table["torch_compile"]["compiled_ms"] > 0
+    assert table["bf16_autocast"]["float32_ms"] > 0 and table["bf16_autocast"]["bf16_autocast_ms"] > 0
+    split = table["sac_time_split"]
+    assert 0 < split["matmul_ms"] and split["other_ms"] >= 0
+
+
+def test_bound_adds_environment_and_floor_times():
+    benchmark = _load_benchmark()
+    row = {"algo": "sac", "minirl_flops_per_step": 2e9, "sb3_steps_per_s": 10.0}
+    # 1 ms per environment step plus 2 GFLOP at 1 TFLOP/s (2 ms): at best 1 / 3 ms.
+    benchmark.add_bounds(row, env_steps_per_s=1000.0, matmul_flops_per_s=1e12)
+    assert abs(row["bound_steps_per_s"] - 1000.0 / 3) < 1e-9
+    assert row["goal_steps_per_s"] == 30.0 and abs(row["goal_share_of_bound"] - 0.09) < 1e-12
+    ppo = {"algo": "ppo", "minirl_flops_per_step": None, "sb3_steps_per_s": 1000.0}
+    benchmark.add_bounds(ppo, env_steps_per_s=4000.0, matmul_flops_per_s=1e12)
+    assert ppo["bound_steps_per_s"] == 4000.0 and ppo["goal_share_of_bound"] == 0.5
 
 
 def test_throughput_benchmark_refuses_unknown_names(capsys):
