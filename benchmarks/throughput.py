@@ -78,12 +78,12 @@ def matmul_rate() -> float:
 # --- the SAC update alone, eager and compiled --------------------------------------------
 def sac_update_of_one_step(compile_losses: bool = False, buffer_rows: int = 10_000,
                            bf16: bool = False):
-    """A function doing what sac.train does per env step in the report's schedule (2 + 1 updates).
+    """A function calling `sac.update` as sac.train does after each env step (report schedule).
 
-    The networks and buffer are built here, the buffer filled with random transitions. With
-    `compile_losses`, SAC's three loss functions go through `torch.compile` first; with `bf16`,
-    the losses and their backward passes run under bfloat16 autocast (weights and optimiser stay
-    float32).
+    The networks and buffer are built here as in sac.train, the buffer filled with random
+    transitions. With `compile_losses`, SAC's three loss functions are replaced by their
+    `torch.compile`d versions while the update runs; with `bf16`, the update runs under bfloat16
+    autocast (weights and optimiser stay float32).
     """
     import contextlib
     import copy
@@ -91,40 +91,47 @@ def sac_update_of_one_step(compile_losses: bool = False, buffer_rows: int = 10_0
     import numpy as np
 
     from minirl import sac
-    from minirl.nets import CriticEnsemble, adam, gradient_step, polyak_update
+    from minirl.nets import CriticEnsemble, adam
     from minirl.replay import ReplayBuffer
 
+    config = sac.Config()  # the report's schedule: 2 critic steps, then 1 actor step
     ones = np.ones(ACT, dtype=np.float32)
-    actor = sac.Actor(OBS, ACT, (HIDDEN, HIDDEN), -ones, ones)
-    critic = CriticEnsemble(OBS, ACT, (HIDDEN, HIDDEN), n=2)
+    hidden = (config.hidden_size,) * config.hidden_layers
+    actor = sac.Actor(OBS, ACT, hidden, -ones, ones)
+    critic = CriticEnsemble(OBS, ACT, hidden, n=2)
     critic_target = copy.deepcopy(critic).requires_grad_(False)
-    temperature = sac.Temperature(1.0)
+    temperature = sac.Temperature(config.initial_alpha)
     actor_optimizer = adam([{"params": actor.parameters()},
-                            {"params": temperature.parameters(), "lr": 3e-4}], 3e-4)
-    critic_optimizer = adam(critic.parameters(), 3e-4)
+                            {"params": temperature.parameters(), "lr": config.alpha_lr}],
+                           config.actor_lr)
+    critic_optimizer = adam(critic.parameters(), config.critic_lr)
     buffer = ReplayBuffer(OBS, ACT, buffer_rows)
     rng = np.random.default_rng(0)
     for _ in range(buffer_rows):
         buffer.add(rng.standard_normal(OBS), rng.uniform(-1, 1, ACT), float(rng.standard_normal()),
                    rng.standard_normal(OBS), False)
-    target_fn, critic_fn, actor_fn = sac.soft_td_target, sac.critic_loss, sac.actor_and_alpha_loss
-    if compile_losses:
-        target_fn, critic_fn, actor_fn = (torch.compile(f) for f in (target_fn, critic_fn, actor_fn))
 
-    precision = ((lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if bf16
-                 else contextlib.nullcontext)
+    losses = {}
+    if compile_losses:
+        losses = {name: torch.compile(getattr(sac, name))
+                  for name in ("soft_td_target", "critic_loss", "actor_and_alpha_loss")}
+
+    @contextlib.contextmanager
+    def variant():
+        originals = {name: getattr(sac, name) for name in losses}
+        for name, compiled in losses.items():  # sac.update looks its losses up in the module
+            setattr(sac, name, compiled)
+        try:
+            with torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext():
+                yield
+        finally:
+            for name, original in originals.items():
+                setattr(sac, name, original)
 
     def update():
-        for _ in range(2):
-            batch = buffer.sample(BATCH)
-            with precision():
-                y = target_fn(batch, actor, critic_target, temperature().detach(), 0.99)
-                loss = critic_fn(batch, critic, y)
-            gradient_step(critic_optimizer, loss)
-            polyak_update(critic_target, critic, 0.005)
-        with precision():
-            actor_loss, alpha_loss = actor_fn(batch, actor, critic, temperature, -4.0)
-        gradient_step(actor_optimizer, actor_loss + alpha_loss)
+        with variant():
+            sac.update(buffer, actor, critic, critic_target, temperature, actor_optimizer,
+                       critic_optimizer, config, target_entropy=-float(ACT))
 
     return update
 

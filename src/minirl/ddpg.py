@@ -106,6 +106,19 @@ def actor_loss(batch: Batch, actor: Actor, critic: CriticEnsemble) -> torch.Tens
 # ANCHOR_END: losses
 
 
+# ANCHOR: update
+def update(buffer: ReplayBuffer, actor: Actor, actor_target: Actor, critic: CriticEnsemble,
+           critic_target: CriticEnsemble, actor_optimizer, critic_optimizer, config: Config) -> None:
+    """What DDPG learns after one environment step: a critic step, an actor step, the targets."""
+    batch = buffer.sample(config.batch_size)
+    target = td_target(batch, actor_target, critic_target, config.gamma)
+    gradient_step(critic_optimizer, critic_loss(batch, critic, target))
+    gradient_step(actor_optimizer, actor_loss(batch, actor, critic))
+    polyak_update(critic_target, critic, config.tau)
+    polyak_update(actor_target, actor, config.tau)
+# ANCHOR_END: update
+
+
 # ANCHOR: train
 def train(config: Config, resume: bool = False):
     """Train DDPG on `config.env_id`; returns the run directory."""
@@ -147,12 +160,8 @@ def train(config: Config, resume: bool = False):
                 done = terminated or truncated
 
                 if run.env_steps >= config.learning_starts:
-                    batch = buffer.sample(config.batch_size)
-                    target = td_target(batch, actor_target, critic_target, config.gamma)
-                    gradient_step(critic_optimizer, critic_loss(batch, critic, target))
-                    gradient_step(actor_optimizer, actor_loss(batch, actor, critic))
-                    polyak_update(critic_target, critic, config.tau)
-                    polyak_update(actor_target, actor, config.tau)
+                    update(buffer, actor, actor_target, critic, critic_target, actor_optimizer,
+                           critic_optimizer, config)
                 run.count_step()
             run.end_episode(episode_return, length, noise_std=noise_std)
         return run.finish(actor)

@@ -153,6 +153,28 @@ def actor_and_alpha_loss(batch: Batch, actor: Actor, critic: CriticEnsemble,
 # ANCHOR_END: losses
 
 
+# ANCHOR: update
+def update(buffer: ReplayBuffer, actor: Actor, critic: CriticEnsemble,
+           critic_target: CriticEnsemble, temperature: Temperature, actor_optimizer,
+           critic_optimizer, config: Config, target_entropy: float) -> None:
+    """What SAC learns after one environment step: critic steps, then actor-and-temperature steps.
+
+    The actor steps reuse the batch of the last critic step.
+    """
+    for _ in range(config.critic_updates_per_step):
+        batch = buffer.sample(config.batch_size)
+        target = soft_td_target(batch, actor, critic_target, temperature().detach(), config.gamma)
+        gradient_step(critic_optimizer, critic_loss(batch, critic, target))
+        polyak_update(critic_target, critic, config.tau)
+    for _ in range(config.actor_updates_per_step):
+        actor_loss, alpha_loss = actor_and_alpha_loss(batch, actor, critic, temperature,
+                                                      target_entropy)
+        # The two losses share no parameter (each detaches what it takes from the other), so
+        # one backward pass through their sum gives both gradients.
+        gradient_step(actor_optimizer, actor_loss + alpha_loss)
+# ANCHOR_END: update
+
+
 # ANCHOR: train
 def train(config: Config, resume: bool = False):
     """Train SAC on `config.env_id`; returns the run directory."""
@@ -191,18 +213,8 @@ def train(config: Config, resume: bool = False):
                 done = terminated or truncated
 
                 if len(buffer) >= config.learning_starts:
-                    for _ in range(config.critic_updates_per_step):
-                        batch = buffer.sample(config.batch_size)
-                        target = soft_td_target(batch, actor, critic_target, temperature().detach(),
-                                                config.gamma)
-                        gradient_step(critic_optimizer, critic_loss(batch, critic, target))
-                        polyak_update(critic_target, critic, config.tau)
-                    for _ in range(config.actor_updates_per_step):
-                        actor_loss, alpha_loss = actor_and_alpha_loss(
-                            batch, actor, critic, temperature, target_entropy)
-                        # The two losses share no parameter (each detaches what it takes from
-                        # the other), so one backward pass through their sum gives both gradients.
-                        gradient_step(actor_optimizer, actor_loss + alpha_loss)
+                    update(buffer, actor, critic, critic_target, temperature, actor_optimizer,
+                           critic_optimizer, config, target_entropy)
                 run.count_step()
             run.end_episode(episode_return, length, alpha=float(temperature().detach()))
         return run.finish(actor)

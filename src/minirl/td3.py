@@ -127,6 +127,23 @@ def actor_loss(batch: Batch, actor: Actor, critic: CriticEnsemble) -> torch.Tens
 # ANCHOR_END: losses
 
 
+# ANCHOR: update
+def update(buffer: ReplayBuffer, actor: Actor, actor_target: Actor, critic: CriticEnsemble,
+           critic_target: CriticEnsemble, actor_optimizer, critic_optimizer, config: Config,
+           update_actor: bool) -> None:
+    """What TD3 learns after one environment step: a critic step and, if `update_actor`, an
+    actor step followed by the targets (TD3 idea 2: they follow every policy_delay-th step)."""
+    batch = buffer.sample(config.batch_size)
+    target = td_target(batch, actor_target, critic_target, config.gamma, config.policy_noise,
+                       config.noise_clip)
+    gradient_step(critic_optimizer, critic_loss(batch, critic, target))
+    if update_actor:
+        gradient_step(actor_optimizer, actor_loss(batch, actor, critic))
+        polyak_update(critic_target, critic, config.tau)
+        polyak_update(actor_target, actor, config.tau)
+# ANCHOR_END: update
+
+
 # ANCHOR: train
 def train(config: Config, resume: bool = False):
     """Train TD3 on `config.env_id`; returns the run directory."""
@@ -168,15 +185,9 @@ def train(config: Config, resume: bool = False):
                 done = terminated or truncated
 
                 if run.env_steps >= config.learning_starts:
-                    batch = buffer.sample(config.batch_size)
-                    target = td_target(batch, actor_target, critic_target, config.gamma,
-                                       config.policy_noise, config.noise_clip)
-                    gradient_step(critic_optimizer, critic_loss(batch, critic, target))
-                    # TD3 idea 2: the actor and the targets follow every policy_delay-th update.
-                    if (run.env_steps - config.learning_starts) % config.policy_delay == 0:
-                        gradient_step(actor_optimizer, actor_loss(batch, actor, critic))
-                        polyak_update(critic_target, critic, config.tau)
-                        polyak_update(actor_target, actor, config.tau)
+                    update_actor = (run.env_steps - config.learning_starts) % config.policy_delay == 0
+                    update(buffer, actor, actor_target, critic, critic_target, actor_optimizer,
+                           critic_optimizer, config, update_actor)
                 run.count_step()
             run.end_episode(episode_return, length, noise_std=noise_std)
         return run.finish(actor)
