@@ -146,3 +146,8 @@ def test_committed_seeds_lists_evaluated_runs_and_their_spread(tmp_path, monkeyp
     assert table["eval mean"].iloc[-1] == pytest.approx(np.mean(means), abs=0.06)
     assert table["eval std"].iloc[-1] == pytest.approx(np.std(means, ddof=1), abs=0.1)
     assert report.committed_seeds("random", seeds=[5]).empty
+    sentence = report.seeds_sentence(table, report_mean=1.0, report_std=2.0)
+    assert "Over 2 seeds" in sentence and f"{np.mean(means):.1f}" in sentence
+    assert "1.0 ± 2.0" in sentence
+    alone = report.committed_seeds("random", seeds=[0])
+    assert report.seeds_sentence(alone, 1.0, 2.0).startswith("Only one seed")

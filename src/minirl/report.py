@@ -111,6 +111,9 @@ def run_summary(path: Path) -> dict:
     }
 
 
+SEEDS_SUMMARY_ROW = "over seeds: mean, std of the means"
+
+
 def committed_seeds(algo: str, seeds=range(10), env_id: str = "BipedalWalker-v3") -> pd.DataFrame:
     """run_summary of every committed, evaluated run of `algo` among `seeds`, one row per seed.
 
@@ -123,9 +126,20 @@ def committed_seeds(algo: str, seeds=range(10), env_id: str = "BipedalWalker-v3"
     table = pd.DataFrame(rows, columns=["seed", "eval mean", "eval std", "episodes", "env steps",
                                         "train minutes", "commit"]).set_index("seed")
     if len(table) >= 2:
-        table.loc["over seeds: mean, std of the means"] = {"eval mean": table["eval mean"].mean(),
+        table.loc[SEEDS_SUMMARY_ROW] = {"eval mean": table["eval mean"].mean(),
                                         "eval std": table["eval mean"].std()}
     return table
+
+
+def seeds_sentence(table: pd.DataFrame, report_mean: float, report_std: float) -> str:
+    """One sentence on a `committed_seeds` table: the range, mean and spread of its seeds' means."""
+    means = table["eval mean"].drop(SEEDS_SUMMARY_ROW, errors="ignore")
+    if len(means) < 2:
+        return "Only one seed is committed so far, so there is no spread between agents to show."
+    return (f"Over {len(means)} seeds the evaluation means run from {means.min():.1f} to "
+            f"{means.max():.1f}; their mean is {means.mean():.1f} with a standard deviation of "
+            f"{means.std():.1f} between them, against the report's {report_mean} ± {report_std} "
+            "over five agents.")
 
 
 def chapter_run(algo: str, seed: int, use_committed: bool, live_episodes: int,
