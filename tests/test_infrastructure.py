@@ -151,3 +151,4 @@ def test_committed_seeds_lists_evaluated_runs_and_their_spread(tmp_path, monkeyp
     assert "1.0 ± 2.0" in sentence
     alone = report.committed_seeds("random", seeds=[0])
     assert report.seeds_sentence(alone, 1.0, 2.0).startswith("Only one seed")
+    assert report.seeds_sentence(report.committed_seeds("random", seeds=[]), 1.0, 2.0).startswith("No ")

@@ -134,7 +134,9 @@ def committed_seeds(algo: str, seeds=range(10), env_id: str = "BipedalWalker-v3"
 def seeds_sentence(table: pd.DataFrame, report_mean: float, report_std: float) -> str:
     """One sentence on a `committed_seeds` table: the range, mean and spread of its seeds' means."""
     means = table["eval mean"].drop(SEEDS_SUMMARY_ROW, errors="ignore")
-    if len(means) < 2:
+    if len(means) == 0:
+        return "No evaluated run is committed yet."
+    if len(means) == 1:
         return "Only one seed is committed so far, so there is no spread between agents to show."
     return (f"Over {len(means)} seeds the evaluation means run from {means.min():.1f} to "
             f"{means.max():.1f}; their mean is {means.mean():.1f} with a standard deviation of "
