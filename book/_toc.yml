@@ -16,6 +16,10 @@ parts:
     numbered: true
     chapters:
       - file: chapters/06_ppo
+  - caption: Results
+    numbered: true
+    chapters:
+      - file: chapters/08_results
   - caption: Appendix
     chapters:
       - file: chapters/07_making_it_fast
