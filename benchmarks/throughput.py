@@ -143,6 +143,18 @@ def timed(fn, calls: int) -> float:
     return (time.perf_counter() - start) / calls
 
 
+def best_alternated_ms(functions: dict, calls: int, repeats: int) -> dict:
+    """ms per call of each function, the best of `repeats`, the functions timed in turns.
+
+    Alternating them (a, b, a, b, ...) lets every one see the same machine.
+    """
+    times = {name: [] for name in functions}
+    for _ in range(repeats):
+        for name, fn in functions.items():
+            times[name].append(timed(fn, calls))
+    return {name: min(values) * 1e3 for name, values in times.items()}
+
+
 def compile_comparison(calls: int, repeats: int) -> dict:
     """ms per env step of the SAC update, eager and with compiled losses, and the compile time.
 
@@ -160,16 +172,13 @@ def compile_comparison(calls: int, repeats: int) -> dict:
             for _ in range(3):  # the first calls compile (forward and backward graphs)
                 compiled()
             compile_seconds = time.perf_counter() - start
-            times = {"eager": [], "compiled": []}
-            for _ in range(repeats):  # alternated, so that both see the same machine
-                times["eager"].append(timed(eager, calls))
-                times["compiled"].append(timed(compiled, calls))
+            best = best_alternated_ms({"eager": eager, "compiled": compiled}, calls, repeats)
         finally:
             if previous is None:
                 os.environ.pop("TORCHINDUCTOR_CACHE_DIR", None)
             else:
                 os.environ["TORCHINDUCTOR_CACHE_DIR"] = previous
-    return {"eager_ms": min(times["eager"]) * 1e3, "compiled_ms": min(times["compiled"]) * 1e3,
+    return {"eager_ms": best["eager"], "compiled_ms": best["compiled"],
             "compile_seconds": compile_seconds, "compile_cache": "empty", "calls": calls,
             "repeats": repeats}
 
@@ -182,12 +191,9 @@ def bf16_comparison(calls: int, repeats: int) -> dict:
     """
     plain, autocast = sac_update_of_one_step(), sac_update_of_one_step(bf16=True)
     plain(), autocast()
-    times = {"float32": [], "bf16": []}
-    for _ in range(repeats):
-        times["float32"].append(timed(plain, calls))
-        times["bf16"].append(timed(autocast, calls))
-    return {"float32_ms": min(times["float32"]) * 1e3, "bf16_autocast_ms": min(times["bf16"]) * 1e3,
-            "calls": calls, "repeats": repeats}
+    best = best_alternated_ms({"float32": plain, "bf16": autocast}, calls, repeats)
+    return {"float32_ms": best["float32"], "bf16_autocast_ms": best["bf16"], "calls": calls,
+            "repeats": repeats}
 
 
 MATMUL_OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
