@@ -131,9 +131,14 @@ def committed_seeds(algo: str, seeds=range(10), env_id: str = "BipedalWalker-v3"
     return table
 
 
+def seed_means(table: pd.DataFrame) -> pd.Series:
+    """The evaluation mean of each seed in a `committed_seeds` table, without its summary row."""
+    return table["eval mean"].drop(SEEDS_SUMMARY_ROW, errors="ignore")
+
+
 def seeds_sentence(table: pd.DataFrame, report_mean: float, report_std: float) -> str:
     """One sentence on a `committed_seeds` table: the range, mean and spread of its seeds' means."""
-    means = table["eval mean"].drop(SEEDS_SUMMARY_ROW, errors="ignore")
+    means = seed_means(table)
     if len(means) == 0:
         return "No evaluated run is committed yet."
     if len(means) == 1:
