@@ -3,6 +3,9 @@
     minirl train ALGO [--env ID] [--seed N] [--episodes N] [--total-steps N] [--run-dir DIR]
                       [--resume] [--<any Config field> VALUE]
     minirl evaluate RUN_DIR [--episodes N] [--seed N]
+    minirl sweep ALGO[,ALGO...] --seeds SPEC [--variant NAME] [--address ADDR] [--results DIR]
+                 [--<any Config field> VALUE]
+    minirl check-results [ALGO ...] [--episodes N]
     minirl algorithms
 
 Bad input (an unknown algorithm, option or value, a wrong environment, a corrupt file) prints one
@@ -92,6 +95,18 @@ def evaluate_command(argv: list[str]) -> int:
     return 0
 
 
+def sweep_command(argv: list[str]) -> int:
+    from minirl import sweep
+
+    return sweep.main(argv)
+
+
+def check_results_command(argv: list[str]) -> int:
+    from minirl import reproduce
+
+    return reproduce.main(argv)
+
+
 def _log_to_stderr() -> None:
     logger = logging.getLogger("minirl")
     if not logger.handlers:
@@ -104,7 +119,8 @@ def _log_to_stderr() -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     _log_to_stderr()
-    commands = {"train": train_command, "evaluate": evaluate_command}
+    commands = {"train": train_command, "evaluate": evaluate_command, "sweep": sweep_command,
+                "check-results": check_results_command}
     try:
         if not argv or argv[0] in ("-h", "--help"):
             print(__doc__.strip())
@@ -113,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(list(algorithms.MODULES)))
             return 0
         if argv[0] not in commands:
-            raise UserError(f"unknown command {argv[0]!r}; use train, evaluate or algorithms")
+            raise UserError(f"unknown command {argv[0]!r}; use {', '.join(commands)} or algorithms")
         return commands[argv[0]](argv[1:])
     except UserError as exc:
         print(f"minirl: error: {exc}", file=sys.stderr)

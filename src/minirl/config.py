@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from minirl.errors import UserError, require
 
 # Fields that may change when a run is resumed: they set how long to train, not what is trained.
-RESUMABLE_FIELDS = frozenset({"episodes", "total_steps", "run_dir", "checkpoint_every", "torch_threads"})
+RESUMABLE_FIELDS = frozenset({"episodes", "total_steps", "run_dir", "checkpoint_every", "torch_threads",
+                              "stop_after_episodes"})
 
 
 @dataclass
@@ -43,6 +44,8 @@ class RunConfig:
     """Torch intra-op threads; one per run lets two runs share a 2-core machine."""
     flush_denormal: bool = True
     """Treat subnormal floats (below 1.2e-38) as zero on the CPU: they make every kernel slow."""
+    stop_after_episodes: int | None = None
+    """Stop early, with a checkpoint and no policy, once this many episodes are done (for checks)."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -55,6 +58,8 @@ class RunConfig:
             f"total_steps must be positive, got {self.total_steps}",
         )
         require(self.checkpoint_every > 0, "checkpoint_every must be positive")
+        require(self.stop_after_episodes is None or self.stop_after_episodes > 0,
+                f"stop_after_episodes must be positive, got {self.stop_after_episodes}")
         require(self.torch_threads > 0, "torch_threads must be positive")
         require(self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
                 f"device must be 'cpu' or 'cuda', got {self.device!r}")

@@ -223,7 +223,9 @@ def train(config: Config, resume: bool = False):
                 rewards_t = torch.as_tensor(rewards, dtype=torch.float32)
                 for i in np.flatnonzero(done):
                     total, length = episode_returns.end(i, float(rewards[i]))
-                    if run.budget_left():  # env_steps: counting this step, not yet counted below
+                    # Every episode within the budget is recorded, also past an early stop, so
+                    # that the checkpoint at the end of this rollout is a consistent point.
+                    if run.budget_left(ignore_stop=True):  # env_steps: this step, counted below
                         run.end_episode(total, length, may_checkpoint=False,
                                         env_steps=run.env_steps + config.num_envs,
                                         log_std=float(policy.log_std.mean().detach()))

@@ -2,13 +2,20 @@
 
 import datetime
 import importlib.metadata
+import json
 import os
 import platform
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 _PACKAGES = ("minirl", "torch", "gymnasium", "numpy", "box2d", "safetensors")
+
+# A process that trains on another's behalf (a sweep's worker, through papermill's kernel) sets
+# this to a JSON object: its "command" replaces the kernel's own command line, and the whole
+# object is kept under "sweep" (the sweep command, the Ray version, the worker's host).
+SWEEP_ENV = "MINIRL_SWEEP_PROVENANCE"
 
 
 def _git(*args: str) -> str | None:
@@ -44,15 +51,20 @@ def provenance() -> dict:
         except importlib.metadata.PackageNotFoundError:
             versions[name] = None
     dirty = _git("status", "--porcelain", "--untracked-files=no")
-    return {
+    sweep = json.loads(os.environ[SWEEP_ENV]) if os.environ.get(SWEEP_ENV) else None
+    record = {
         "git_commit": _git("rev-parse", "HEAD"),
         "git_dirty": bool(dirty) if dirty is not None else None,
-        "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+        "command": sweep["command"] if sweep else " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
         "started_utc": now_utc(),
         "versions": versions,
         "host": {
+            "name": socket.gethostname(),
             "cpu": cpu_model(),
             "cpu_count": os.cpu_count(),
             "platform": platform.platform(),
         },
     }
+    if sweep:
+        record["sweep"] = {k: v for k, v in sweep.items() if k != "command"}
+    return record

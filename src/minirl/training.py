@@ -142,11 +142,20 @@ class TrainingRun:
         self._clock = time.perf_counter()
 
     # --- the loop ------------------------------------------------------------------------
-    def budget_left(self) -> bool:
-        """True while the budget (episodes, and total_steps if set) is not spent."""
+    def budget_left(self, ignore_stop: bool = False) -> bool:
+        """True while the budget (episodes, and total_steps if set) is not spent.
+
+        A requested early stop (`stop_after_episodes`) also ends it, unless `ignore_stop`.
+        """
+        if not ignore_stop and self._stopped_early():
+            return False
         if self.episode >= self.config.episodes:
             return False
         return self.config.total_steps is None or self.env_steps < self.config.total_steps
+
+    def _stopped_early(self) -> bool:
+        stop = self.config.stop_after_episodes
+        return stop is not None and self.episode >= stop and self.budget_left(ignore_stop=True)
 
     def episode_seed(self) -> int:
         """The reset seed of the episode about to start."""
@@ -186,7 +195,15 @@ class TrainingRun:
             self._save_checkpoint()
 
     def finish(self, policy: torch.nn.Module | None) -> Path:
-        """Save the policy weights and a final checkpoint; return the run directory."""
+        """Save the policy weights and a final checkpoint; return the run directory.
+
+        A run stopped early (`stop_after_episodes`) is not finished: it keeps only its checkpoint.
+        """
+        if self._stopped_early():
+            self._save_checkpoint()
+            log.info("stopped %s after %d episodes (resumable) -> %s", self.algo, self.episode,
+                     self.dir.path)
+            return self.dir.path
         if policy is not None:
             save_weights(self.dir.file(rundir.WEIGHTS), policy.state_dict(),
                          metadata={"algo": self.algo})

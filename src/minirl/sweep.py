@@ -1,0 +1,525 @@
+"""`minirl sweep`: every run of an experiment from one command, each one a notebook executed on Ray.
+
+    minirl sweep ALGO[,ALGO...] --seeds SPEC [--env E] [--episodes N | --total-steps N]
+                 [--<Config field> V ...] [--variant NAME] [--address ADDR] [--results DIR]
+
+Each (algorithm, seed) pair is one run. Its notebook, `minirl/run_notebook.md`, is executed by
+papermill inside a Ray task: it trains the run (or resumes it), evaluates it deterministically and
+shows its learning curve and provenance; the executed copy is saved as `run.ipynb` in the run
+directory, `DIR/<env>/<algo>[_<variant>]/seed<N>/`.
+
+How the pieces fit:
+
+- The driver (this process) decides what each run needs: nothing (finished, with its notebook),
+  a notebook only (finished before the sweep existed), a resume (a checkpoint is on disk) or a
+  fresh start. A run whose config differs from what is asked is refused, before anything starts.
+- Ray runs one task per run, one CPU and one torch thread each. Without `--address` the sweep
+  starts a private Ray on this machine (127.0.0.1 only, no dashboard, no job server).
+- Workers share no filesystem with the driver. A task trains in a temporary folder of its own and
+  sends the run's files (config, metrics, checkpoint) to a small Ray actor, the `RunStore`,
+  whenever a new checkpoint appears; the driver copies them from the store into `DIR`. A task
+  starts by fetching its run's latest files from the store, so a retry after a lost worker, like
+  a second sweep after a killed one, resumes from the last checkpoint.
+- When a task ends, it returns every file of its run, which the driver writes into `DIR`.
+"""
+
+import argparse
+import dataclasses
+import json
+import logging
+import os
+import re
+import shlex
+import socket
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from minirl import algorithms, rundir
+from minirl.config import config_from_dict, field_types, parse_value
+from minirl.errors import UserError, first_line
+
+RUN_NOTEBOOK = Path(__file__).with_name("run_notebook.md")
+NOTEBOOK = "run.ipynb"
+# Files a finished run keeps; the checkpoint is kept on disk (to extend a run) but not committed.
+RUN_FILES = (rundir.CONFIG, rundir.METRICS, rundir.EVAL, rundir.WEIGHTS, rundir.CHECKPOINT,
+             NOTEBOOK)
+# Config fields that say where and how fast a run trains, not what it learns.
+LOCATION_FIELDS = ("run_dir", "checkpoint_every", "torch_threads", "device", "stop_after_episodes")
+SYNC_SECONDS = 5.0  # how often a task looks for a new checkpoint to send to the store
+
+log = logging.getLogger("minirl")
+
+
+# --- what to run --------------------------------------------------------------------------------
+@dataclasses.dataclass
+class RunSpec:
+    """One run of a sweep: what the run notebook is given, and where the run lives."""
+
+    algo: str
+    values: dict  # Config fields: env_id, seed, budget and overrides
+    key: str  # the run's folder under the results directory: <env>/<algo>[_<variant>]/seed<N>
+    eval_episodes: int = 100
+    stop_after_episodes: int | None = None
+
+    @property
+    def seed(self) -> int:
+        return self.values["seed"]
+
+    @property
+    def name(self) -> str:
+        return self.key.split("/", 1)[1].replace("/", " ")
+
+    def config(self):
+        module = algorithms.get(self.algo)
+        return config_from_dict(module.Config, dict(self.values))
+
+    def train_command(self) -> str:
+        """The `minirl train` command that trains the same run by hand."""
+        defaults = dataclasses.asdict(algorithms.get(self.algo).Config())
+        words = ["minirl", "train", self.algo]
+        for name, value in self.values.items():
+            if value != defaults.get(name) or name == "seed":
+                if isinstance(value, (list, tuple)):
+                    value = ",".join(str(v) for v in value)
+                words += [f"--{name.replace('_', '-')}", str(value)]
+        return shlex.join(words)
+
+
+def parse_seeds(spec: str) -> list[int]:
+    """'0-4' -> [0, 1, 2, 3, 4]; '0,3,7' -> [0, 3, 7]; both may be mixed: '0-2,9'."""
+    seeds: list[int] = []
+    for part in spec.replace(" ", ",").split(","):
+        if not part:
+            continue
+        match = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not match or (match[2] is not None and int(match[2]) < int(match[1])):
+            raise UserError(f"--seeds expects seeds like 0-4 or 0,3,7, got {spec!r}")
+        first, last = int(match[1]), int(match[2] if match[2] is not None else match[1])
+        seeds += [s for s in range(first, last + 1) if s not in seeds]
+    if not seeds:
+        raise UserError(f"--seeds expects seeds like 0-4 or 0,3,7, got {spec!r}")
+    return seeds
+
+
+def run_key(env_id: str, algo: str, seed: int, variant: str | None = None) -> str:
+    return f"{env_id}/{algo}_{variant}/seed{seed}" if variant else f"{env_id}/{algo}/seed{seed}"
+
+
+# --- the state of a run on disk ---------------------------------------------------------------
+def comparable(algo: str, values: dict) -> dict:
+    """A run's config as a dict of every field but the location ones, defaults filled in."""
+    config = config_from_dict(algorithms.get(algo).Config, dict(values))
+    return {k: v for k, v in json.loads(json.dumps(dataclasses.asdict(config))).items()
+            if k not in LOCATION_FIELDS}
+
+
+def run_state(spec: RunSpec, results: Path) -> str:
+    """'done', 'notebook' (finished, no executed notebook yet), 'resume' or 'new'.
+
+    Raises UserError when the folder holds another run than the one asked for.
+    """
+    folder = results / spec.key
+    if not (folder / rundir.CONFIG).exists():
+        return "new"
+    record = rundir.RunDir(folder).read_config()
+    where = f"{folder} holds"
+    if record["algo"] != spec.algo:
+        raise UserError(f"{where} a {record['algo']} run, not {spec.algo}; use --variant to put "
+                        "this sweep elsewhere")
+    try:
+        old = comparable(spec.algo, record["config"])
+    except UserError as exc:
+        raise UserError(f"{where} a run this code cannot read ({exc}); use --variant") from None
+    new = comparable(spec.algo, spec.values)
+    finished = (folder / rundir.WEIGHTS).exists() and (folder / rundir.EVAL).exists()
+    # An unfinished run may be resumed with a larger budget; a finished one is never changed.
+    free = () if finished else ("episodes", "total_steps")
+    changed = [k for k in sorted(set(old) | set(new)) if k not in free and old.get(k) != new.get(k)]
+    if changed:
+        details = ", ".join(f"{k} {old.get(k)!r} -> {new.get(k)!r}" for k in changed)
+        raise UserError(f"{where} a run with another config ({details}); use --variant NAME to "
+                        "train this one beside it")
+    if finished:
+        return "done" if (folder / NOTEBOOK).exists() else "notebook"
+    return "resume" if (folder / rundir.CHECKPOINT).exists() else "new"
+
+
+def read_files(folder: Path, names=RUN_FILES) -> dict[str, bytes]:
+    return {name: (folder / name).read_bytes() for name in names if (folder / name).is_file()}
+
+
+def write_files(folder: Path, files: dict[str, bytes]) -> None:
+    """Write each file atomically; the checkpoint last, so metrics.csv is never behind it."""
+    from minirl.checkpoint import atomic_write
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in sorted(files, key=lambda n: n == rundir.CHECKPOINT):
+        data = files[name]
+        if (folder / name).is_file() and (folder / name).read_bytes() == data:
+            continue  # unchanged: leave the file (and its timestamp) alone
+        atomic_write(folder / name, lambda tmp, data=data: Path(tmp).write_bytes(data))
+
+
+def progress_of(metrics_text: str) -> dict:
+    """Episodes done, the last 50-episode mean return and training seconds, from metrics.csv."""
+    lines = [line for line in metrics_text.splitlines(keepends=True)[1:] if line.endswith("\n")]
+    rows = [line.rstrip("\n").split(",") for line in lines]
+    header = metrics_text.split("\n", 1)[0].split(",")
+    if not rows or "return" not in header:
+        return {"episodes": 0, "env_steps": 0, "ma50": None, "wall": 0.0}
+    col = {name: header.index(name) for name in ("return", "env_steps", "wall_seconds")}
+    returns = [float(r[col["return"]]) for r in rows[-50:]]
+    return {"episodes": len(rows), "env_steps": int(rows[-1][col["env_steps"]]),
+            "ma50": sum(returns) / len(returns), "wall": float(rows[-1][col["wall_seconds"]])}
+
+
+# --- Ray: the store and the task ----------------------------------------------------------------
+def _ray():
+    import ray
+
+    return ray
+
+
+class RunStore:
+    """A Ray actor holding the latest files of every run, and the progress the tasks report."""
+
+    def __init__(self, initial: dict[str, dict[str, bytes]]):
+        self.files = {key: dict(files) for key, files in initial.items()}
+        self.changed: dict[str, dict[str, bytes]] = {}
+        self.progress: dict[str, dict] = {}
+
+    def fetch(self, key: str) -> dict[str, bytes]:
+        return self.files.get(key, {})
+
+    def update(self, key: str, files: dict[str, bytes], progress: dict) -> None:
+        self.files.setdefault(key, {}).update(files)
+        self.changed.setdefault(key, {}).update(files)
+        self.progress[key] = progress
+
+    def drain(self) -> tuple[dict, dict]:
+        """(files changed since the last drain, the latest progress of every run)."""
+        changed, self.changed = self.changed, {}
+        return changed, dict(self.progress)
+
+
+def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> dict[str, bytes]:
+    """The body of one Ray task: run the notebook on the run's latest files; return its files."""
+    import jupytext
+    import nbformat
+    import papermill
+
+    ray = _ray()
+    work = Path(tempfile.mkdtemp(prefix="minirl-sweep-"))
+    relative = Path("results") / spec.key
+    folder = work / relative
+    files = ray.get(store.fetch.remote(spec.key))
+    write_files(folder, files)
+    resumed_at = progress_of(files.get(rundir.METRICS, b"").decode())["episodes"]
+    os.environ["OMP_NUM_THREADS"] = "1"
+    os.environ["MINIRL_SWEEP_PROVENANCE"] = json.dumps(
+        {**sweep_record, "command": spec.train_command(), "worker_host": socket.gethostname(),
+         "ray": ray.__version__})
+
+    notebook = jupytext.read(RUN_NOTEBOOK)
+    for cell in notebook.cells:
+        cell.metadata.setdefault("tags", [])
+    notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
+                                       "language": "python"}
+    source = work / "run_notebook.ipynb"
+    nbformat.write(notebook, source)
+    parameters = {"algo": spec.algo, "seed": spec.seed, "env_id": spec.values["env_id"],
+                  "episodes": spec.values["episodes"], "total_steps": spec.values.get("total_steps"),
+                  "overrides": {k: v for k, v in spec.values.items()
+                                if k not in ("env_id", "seed", "episodes", "total_steps")},
+                  "run_dir": str(relative), "eval_episodes": spec.eval_episodes,
+                  "train": not show_only, "stop_after_episodes": spec.stop_after_episodes}
+
+    stop = threading.Event()
+
+    def send_checkpoints():  # to the store, whenever a new checkpoint is on disk
+        last = None
+        while not stop.wait(SYNC_SECONDS):
+            checkpoint = folder / rundir.CHECKPOINT
+            try:
+                stamp = checkpoint.stat().st_mtime_ns
+                if stamp != last:
+                    # Checkpoint first, metrics after: metrics.csv then has at least its rows.
+                    data = {rundir.CHECKPOINT: checkpoint.read_bytes(),
+                            **read_files(folder, (rundir.METRICS, rundir.CONFIG))}
+                    last = stamp
+                else:
+                    data = {}
+                metrics = (folder / rundir.METRICS).read_text()
+            except OSError:
+                continue
+            store.update.remote(spec.key, data, {**progress_of(metrics), "resumed_at": resumed_at,
+                                                 "host": socket.gethostname()})
+
+    watcher = threading.Thread(target=send_checkpoints, daemon=True)
+    store.update.remote(spec.key, {}, {"episodes": resumed_at, "started": True,
+                                       "resumed_at": resumed_at, "host": socket.gethostname()})
+    if not show_only:
+        watcher.start()
+    try:
+        papermill.execute_notebook(str(source), str(folder / NOTEBOOK), parameters=parameters,
+                                   cwd=str(work), kernel_name="python3", progress_bar=False,
+                                   log_output=False)
+    except papermill.PapermillExecutionError as exc:
+        raise RunFailed(f"{spec.name}: {exc.ename}: {first_line(Exception(exc.evalue))}") from None
+    finally:
+        stop.set()
+    return read_files(folder, (NOTEBOOK,) if show_only else RUN_FILES)
+
+
+class RunFailed(Exception):
+    """A run's notebook raised (a diverged run, a bad config): not worth retrying."""
+
+
+# --- the driver -----------------------------------------------------------------------------------
+def start_ray(address: str | None, parallel: int | None):
+    """Join the cluster at `address`, or start a private one on 127.0.0.1 with `parallel` CPUs."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage reports to anyone
+    if address is None:
+        # Ray binds its servers to the loopback interface only when it believes that it is not
+        # part of a cluster; this switch (read when ray is imported) says so on Linux too.
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    ray = _ray()
+    kwargs = {"include_dashboard": False, "log_to_driver": False, "configure_logging": True,
+              "logging_level": logging.ERROR}
+    if address is None:
+        ray.init(num_cpus=parallel or os.cpu_count(), _node_ip_address="127.0.0.1", **kwargs)
+        return ray
+    host, _, port = address.rpartition(":")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=5).close()
+    except (OSError, ValueError):
+        raise UserError(f"cannot reach a Ray cluster at {address!r}") from None
+    try:
+        ray.init(address=address, **kwargs)
+    except Exception as exc:  # ConnectionError, RuntimeError, ...: Ray's own reasons
+        raise UserError(f"cannot join the Ray cluster at {address!r}: {first_line(exc)}") from None
+    return ray
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f} min"
+
+
+class Reporter:
+    """The lines a person reads: one when a run starts, one every `every` seconds, one at the end."""
+
+    def __init__(self, specs: list[RunSpec], every: float, out=sys.stdout):
+        self.specs = {s.key: s for s in specs}
+        self.every, self.out = every, out
+        self.started: dict[str, float] = {}
+        self.last_line: dict[str, float] = {}
+
+    def say(self, text: str) -> None:
+        print(f"[{time.strftime('%H:%M:%S')}] {text}", file=self.out, flush=True)
+
+    def progress(self, key: str, info: dict) -> None:
+        spec, now = self.specs[key], time.monotonic()
+        if key not in self.started:
+            self.started[key] = now
+            self.last_line[key] = now
+            where = f"resuming at episode {info['resumed_at']}" if info.get("resumed_at") else "new"
+            self.say(f"start {spec.name} ({where}, on {info.get('host', '?')})")
+            return
+        if now - self.last_line[key] < self.every or info.get("ma50") is None:
+            return
+        self.last_line[key] = now
+        budget = spec.stop_after_episodes or spec.values["episodes"]
+        done = info["episodes"] - info.get("resumed_at", 0)
+        rate = done / max(now - self.started[key], 1e-9)
+        left = (budget - info["episodes"]) / rate if rate > 0 else float("inf")
+        self.say(f"      {spec.name}: {info['episodes']}/{budget} episodes, "
+                 f"{info['env_steps']:,} steps, last 50 episodes {info['ma50']:.1f}, "
+                 f"about {_minutes(left)} left")
+
+
+def run_sweep(specs: list[RunSpec], results: Path, address: str | None = None,
+              parallel: int | None = None, report_every: float = 300.0,
+              sweep_command: str | None = None, out=sys.stdout) -> list[dict]:
+    """Bring every run of `specs` to finished under `results`; returns one summary row per run."""
+    results = Path(results)
+    states = {spec.key: run_state(spec, results) for spec in specs}  # refuses before any work
+    reporter = Reporter(specs, report_every, out)
+    summary = []
+    todo = [s for s in specs if states[s.key] != "done"]
+    for spec in specs:
+        if states[spec.key] == "done":
+            summary.append(_summary_row(spec, results, "skipped (finished)", None))
+    if todo:
+        ray = start_ray(address, parallel)
+        try:
+            summary += _run_on_ray(ray, todo, states, results, reporter, sweep_command or "")
+        finally:
+            ray.shutdown()
+    reporter.say("sweep finished")
+    _print_summary(summary, out)
+    failed = [row for row in summary if row["status"].startswith("failed")]
+    if failed:
+        raise SweepFailed(f"{len(failed)} of {len(summary)} runs failed")
+    return summary
+
+
+class SweepFailed(Exception):
+    """Some runs of a sweep failed; the others are finished (exit status 1)."""
+
+
+def _run_on_ray(ray, todo, states, results, reporter, sweep_command) -> list[dict]:
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    # The store lives on the driver's node, beside the results it mirrors.
+    store_actor = ray.remote(num_cpus=0)(RunStore).options(
+        scheduling_strategy=NodeAffinitySchedulingStrategy(
+            ray.get_runtime_context().get_node_id(), soft=True))
+    store = store_actor.remote({s.key: read_files(results / s.key) for s in todo})
+    # A lost worker or a killed kernel is retried, resuming from the store's last checkpoint;
+    # a run whose own code failed (RunFailed) is not.
+    task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=_retryable())(_execute_run)
+    sweep_record = {"sweep_command": sweep_command, "driver_host": socket.gethostname()}
+    pending = {task.remote(s, store, states[s.key] == "notebook", sweep_record): s for s in todo}
+    summary, ended = [], set()
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
+        changed, progress = ray.get(store.drain.remote())
+        for key, files in changed.items():
+            if files and key not in ended:  # a late update must not undo a run's final files
+                write_files(results / key, files)
+        for key, info in progress.items():
+            if key not in ended:
+                reporter.progress(key, info)
+        for future in done:
+            spec = pending.pop(future)
+            ended.add(spec.key)
+            try:
+                files = ray.get(future)
+            except Exception as exc:  # the task's error, after its retries
+                cause = getattr(exc, "cause", None) or exc
+                reporter.say(f"FAILED {spec.name}: {first_line(cause)}")
+                summary.append(_summary_row(spec, results, f"failed: {first_line(cause)}", None))
+                continue
+            write_files(results / spec.key, files)
+            wall = time.monotonic() - reporter.started.get(spec.key, time.monotonic())
+            row = _summary_row(spec, results, "notebook" if states[spec.key] == "notebook"
+                               else "trained", wall)
+            mean = row["eval"]
+            reporter.say(f"end   {spec.name}: {row['status']}, eval {mean}, "
+                         f"{_minutes(wall)} in this sweep")
+            summary.append(row)
+    return summary
+
+
+def _retryable():
+    from nbclient.exceptions import DeadKernelError
+
+    return [DeadKernelError, ConnectionError, TimeoutError]
+
+
+def _summary_row(spec: RunSpec, results: Path, status: str, wall: float | None) -> dict:
+    folder = results / spec.key
+    evaluation = (json.loads((folder / rundir.EVAL).read_text())
+                  if (folder / rundir.EVAL).exists() else None)
+    metrics = progress_of((folder / rundir.METRICS).read_text()
+                          if (folder / rundir.METRICS).exists() else "")
+    return {"run": spec.name, "status": status,
+            "eval": (f"{evaluation['mean']:.1f} ± {evaluation['std']:.1f}" if evaluation else "-"),
+            "episodes": metrics["episodes"], "train": _minutes(metrics["wall"]),
+            "sweep wall": _minutes(wall) if wall is not None else "-"}
+
+
+def _print_summary(rows: list[dict], out) -> None:
+    if not rows:
+        return
+    columns = list(rows[0])
+    widths = {c: max(len(c), *(len(str(r[c])) for r in rows)) for c in columns}
+    print("  ".join(c.ljust(widths[c]) for c in columns), file=out)
+    for row in rows:
+        print("  ".join(str(row[c]).ljust(widths[c]) for c in columns), file=out, flush=True)
+
+
+# --- the command line ---------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UserError(message)
+
+
+def build_specs(algos: list[str], seeds: list[int], options: dict[str, str],
+                variant: str | None, eval_episodes: int,
+                stop_after: int | None = None) -> list[RunSpec]:
+    """One RunSpec per (algorithm, seed), each option parsed and checked by the algorithm's Config."""
+    if variant is not None and not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", variant):
+        raise UserError(f"--variant expects a name of lowercase letters, digits, - and _, "
+                        f"got {variant!r}")
+    specs = []
+    for algo in algos:
+        module = algorithms.get(algo)
+        kinds = field_types(module.Config)
+        unknown = sorted(set(options) - set(kinds))
+        if unknown:
+            raise UserError(f"{algo} has no hyperparameter {', '.join(unknown)}")
+        values = {name: parse_value(name, text, kinds[name]) for name, text in options.items()}
+        values = {"env_id": module.Config.env_id, "episodes": module.Config.episodes,
+                  "total_steps": None, **values}
+        for seed in seeds:
+            spec = RunSpec(algo, {**values, "seed": seed},
+                           run_key(values["env_id"], algo, seed, variant), eval_episodes,
+                           stop_after)
+            spec.config()  # every value checked by the Config before any run starts
+            specs.append(spec)
+    return specs
+
+
+def _sweep_parser(algos: list[str]) -> argparse.ArgumentParser:
+    parser = _Parser(prog="minirl sweep", description="Train and evaluate every (algorithm, seed) "
+                     "run through the run notebook, on Ray.")
+    parser.add_argument("--seeds", required=True, help="seeds, e.g. 0-4 or 0,3,7")
+    parser.add_argument("--variant", help="put the runs in <algo>_<variant>/ beside the defaults")
+    parser.add_argument("--address", help="join the Ray cluster at HOST:PORT (a private network "
+                        "you control: a Ray cluster runs any code sent to it)")
+    parser.add_argument("--results", default="results", help="where runs are written (results/)")
+    parser.add_argument("--eval-episodes", type=int, default=100,
+                        help="deterministic evaluation episodes per run (default 100)")
+    parser.add_argument("--parallel", type=int, help="runs at once on the private Ray "
+                        "(default: one per core)")
+    parser.add_argument("--report-every", type=float, default=300.0,
+                        help="seconds between progress lines of a run (default 300)")
+    seen = set()
+    for algo in algos:
+        for f in dataclasses.fields(algorithms.get(algo).Config):
+            if f.name in seen or f.name in ("seed", "run_dir"):
+                continue
+            seen.add(f.name)
+            flags = [f"--{f.name.replace('_', '-')}"] + (["--env"] if f.name == "env_id" else [])
+            parser.add_argument(*flags, dest=f.name, default=None, metavar="VALUE",
+                                help=argparse.SUPPRESS)
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__.strip().split("\n\n")[1] if argv else __doc__.strip())
+        return 0
+    algos = [a for a in argv[0].split(",") if a]
+    for algo in algos:
+        algorithms.get(algo)
+    args = _sweep_parser(algos).parse_args(argv[1:])
+    if args.eval_episodes < 0:
+        raise UserError(f"--eval-episodes must be non-negative, got {args.eval_episodes}")
+    if args.parallel is not None and args.parallel <= 0:
+        raise UserError(f"--parallel must be positive, got {args.parallel}")
+    fixed = {"seeds", "variant", "address", "results", "eval_episodes", "parallel", "report_every"}
+    options = {k: v for k, v in vars(args).items() if k not in fixed and v is not None}
+    specs = build_specs(algos, parse_seeds(args.seeds), options, args.variant, args.eval_episodes)
+    command = shlex.join(["minirl", "sweep", *argv])
+    try:
+        run_sweep(specs, Path(args.results), args.address, args.parallel, args.report_every,
+                  command)
+    except SweepFailed as exc:
+        print(f"minirl: {exc}", file=sys.stderr)
+        return 1
+    return 0
