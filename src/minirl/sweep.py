@@ -48,6 +48,9 @@ RUN_FILES = (rundir.CONFIG, rundir.METRICS, rundir.EVAL, rundir.WEIGHTS, rundir.
              NOTEBOOK)
 # Config fields that say where and how fast a run trains, not what it learns.
 LOCATION_FIELDS = ("run_dir", "checkpoint_every", "torch_threads", "device", "stop_after_episodes")
+# A Ray resource, one unit per run at a time; `ray start --resources '{"minirl_run": N}'` gives
+# a cluster node N of them (without it, a run asks for one CPU only).
+RUN_SLOT = "minirl_run"
 SYNC_SECONDS = 5.0  # how often a task looks for a new checkpoint to send to the store
 
 log = logging.getLogger("minirl")
@@ -290,7 +293,9 @@ def start_ray(address: str | None, parallel: int | None):
     kwargs = {"include_dashboard": False, "log_to_driver": False, "configure_logging": True,
               "logging_level": logging.ERROR}
     if address is None:
-        ray.init(num_cpus=parallel or os.cpu_count(), _node_ip_address="127.0.0.1", **kwargs)
+        slots = parallel or os.cpu_count()
+        ray.init(num_cpus=slots, resources={RUN_SLOT: slots}, _node_ip_address="127.0.0.1",
+                 **kwargs)
         return ray
     host, _, port = address.rpartition(":")
     try:
@@ -379,8 +384,12 @@ def _run_on_ray(ray, todo, states, results, reporter, sweep_command) -> list[dic
             ray.get_runtime_context().get_node_id(), soft=True))
     store = store_actor.remote({s.key: read_files(results / s.key) for s in todo})
     # A lost worker or a killed kernel is retried, resuming from the store's last checkpoint;
-    # a run whose own code failed (RunFailed) is not.
-    task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=_retryable())(_execute_run)
+    # a run whose own code failed (RunFailed) is not. Ray lends a task's CPU to another task
+    # while the first waits in ray.get (its fetch from the store), which would put two runs on
+    # one core for hours; a custom resource, held throughout, keeps one run per slot.
+    slot = {RUN_SLOT: 1} if ray.cluster_resources().get(RUN_SLOT) else {}
+    task = ray.remote(num_cpus=1, resources=slot, max_retries=3,
+                      retry_exceptions=_retryable())(_execute_run)
     sweep_record = {"sweep_command": sweep_command, "driver_host": socket.gethostname()}
     pending = {task.remote(s, store, states[s.key] == "notebook", sweep_record): s for s in todo}
     summary, ended = [], set()
