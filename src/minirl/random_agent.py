@@ -27,8 +27,8 @@ class UniformActions(torch.nn.Module):
         self.register_buffer("low", torch.as_tensor(low, dtype=torch.float32))
         self.register_buffer("high", torch.as_tensor(high, dtype=torch.float32))
 
-    def sample(self) -> np.ndarray:
-        u = torch.rand(self.low.shape)
+    def sample(self, generator: torch.Generator | None = None) -> np.ndarray:
+        u = torch.rand(self.low.shape, generator=generator)
         return (self.low + u * (self.high - self.low)).numpy()
 
 
@@ -51,6 +51,13 @@ def train(config: Config, resume: bool = False):
 
 
 def load_policy(config: Config, weights: dict, env):
-    """Uniform actions from torch's generator, which `evaluate` seeds: evaluations reproduce."""
+    """Uniform actions from a generator seeded by the run's seed.
+
+    The random agent has nothing to learn, so its seed is all that tells two agents apart: their
+    evaluations meet the same episodes (the same reset seeds) but draw different actions, as the
+    report's five random agents did. Each evaluation starts the generator afresh, so it reproduces.
+    """
     actions = UniformActions(env.action_space.low, env.action_space.high)
-    return lambda obs: actions.sample()
+    generator = torch.Generator().manual_seed(
+        int(np.random.SeedSequence([config.seed, 0xE7A1]).generate_state(1)[0]))
+    return lambda obs: actions.sample(generator)

@@ -294,8 +294,9 @@ def start_ray(address: str | None, parallel: int | None):
               "logging_level": logging.ERROR}
     if address is None:
         slots = parallel or os.cpu_count()
-        ray.init(num_cpus=slots, resources={RUN_SLOT: slots}, _node_ip_address="127.0.0.1",
-                 **kwargs)
+        # address="local": always a new private Ray, never one that another sweep started.
+        ray.init(address="local", num_cpus=slots, resources={RUN_SLOT: slots},
+                 _node_ip_address="127.0.0.1", **kwargs)
         return ray
     host, _, port = address.rpartition(":")
     try:
@@ -464,7 +465,9 @@ def build_specs(algos: list[str], seeds: list[int], options: dict[str, str],
     if variant is not None and not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", variant):
         raise UserError(f"--variant expects a name of lowercase letters, digits, - and _, "
                         f"got {variant!r}")
-    specs = []
+    from minirl.envs import make_env
+
+    specs, checked_envs = [], set()
     for algo in algos:
         module = algorithms.get(algo)
         kinds = field_types(module.Config)
@@ -474,6 +477,9 @@ def build_specs(algos: list[str], seeds: list[int], options: dict[str, str],
         values = {name: parse_value(name, text, kinds[name]) for name, text in options.items()}
         values = {"env_id": module.Config.env_id, "episodes": module.Config.episodes,
                   "total_steps": None, **values}
+        if values["env_id"] not in checked_envs:  # an unknown id or a discrete action space
+            make_env(values["env_id"]).close()
+            checked_envs.add(values["env_id"])
         for seed in seeds:
             spec = RunSpec(algo, {**values, "seed": seed},
                            run_key(values["env_id"], algo, seed, variant), eval_episodes,

@@ -1,0 +1,177 @@
+"""`minirl sweep`: runs land with their executed notebooks, are skipped once finished, resume
+after the sweep is killed, run on a Ray cluster joined by address, and refuse bad input."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import read_metrics
+
+from minirl.sweep import parse_seeds, progress_of
+
+MINIRL = [sys.executable, "-m", "minirl.cli"]
+TINY_OFF_POLICY = ["--env", "Pendulum-v1", "--hidden-size", "16", "--batch-size", "16",
+                   "--learning-starts", "50"]
+
+
+def sweep(results, *args, check=True, **kwargs):
+    cmd = [*MINIRL, "sweep", *args, "--results", str(results), "--eval-episodes", "2"]
+    result = subprocess.run(cmd, capture_output=True, text=True, **kwargs)
+    if check:
+        assert result.returncode == 0, result.stdout + result.stderr
+    return result
+
+
+def _without_wall(rows):
+    return [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]
+
+
+def _snapshot(folder: Path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    results = tmp_path_factory.mktemp("results")
+    first = sweep(results, "td3,sac", "--seeds", "0-1", "--episodes", "3", *TINY_OFF_POLICY)
+    return results, first
+
+
+def test_a_sweep_lands_every_run_with_its_executed_notebook(swept):
+    results, first = swept
+    for algo in ("td3", "sac"):
+        for seed in (0, 1):
+            folder = results / "Pendulum-v1" / algo / f"seed{seed}"
+            for name in ("config.json", "metrics.csv", "eval.json", "policy.safetensors",
+                         "run.ipynb"):
+                assert (folder / name).is_file(), f"{folder} lacks {name}"
+            notebook = json.loads((folder / "run.ipynb").read_text())
+            outputs = [o for c in notebook["cells"] if c["cell_type"] == "code"
+                       for o in c.get("outputs", [])]
+            assert any("image/png" in o.get("data", {}) for o in outputs), "no learning curve"
+            assert len((folder / "run.ipynb").read_bytes()) < 1_000_000
+            record = json.loads((folder / "config.json").read_text())
+            assert record["provenance"]["sweep"]["ray"], "provenance lacks the Ray version"
+            assert record["provenance"]["command"].startswith(f"minirl train {algo}")
+            assert json.loads((folder / "eval.json").read_text())["episodes"] == 2
+    assert "sweep finished" in first.stdout and "td3 seed0" in first.stdout
+
+
+def test_the_same_sweep_again_skips_everything_and_rewrites_nothing(swept):
+    results, _ = swept
+    before = _snapshot(results)
+    again = sweep(results, "td3,sac", "--seeds", "0-1", "--episodes", "3", *TINY_OFF_POLICY)
+    assert again.stdout.count("skipped (finished)") == 4, again.stdout
+    assert _snapshot(results) == before
+
+
+def test_a_finished_run_with_another_config_is_refused_unless_a_variant_is_named(swept):
+    results, _ = swept
+    before = _snapshot(results)
+    refused = sweep(results, "td3", "--seeds", "0", "--episodes", "3", *TINY_OFF_POLICY,
+                    "--actor-lr", "0.01", check=False)
+    assert refused.returncode == 2
+    assert refused.stderr.startswith("minirl: error:") and "--variant" in refused.stderr
+    assert _snapshot(results) == before
+
+
+def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
+    episodes, options = 12, ["--checkpoint-every", "1", *TINY_OFF_POLICY]
+    results = tmp_path / "results"
+    cmd = [*MINIRL, "sweep", "td3", "--seeds", "0-1", "--episodes", str(episodes), *options,
+           "--results", str(results), "--eval-episodes", "2"]
+    process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True)
+    deadline = time.monotonic() + 240
+    metrics = results / "Pendulum-v1" / "td3" / "seed0" / "metrics.csv"
+    while time.monotonic() < deadline and process.poll() is None:
+        if metrics.exists() and len(read_metrics(metrics.parent)) >= 3:
+            break
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGKILL)  # the driver and every process it started
+    process.wait()
+    assert len(read_metrics(metrics.parent)) < episodes, "the sweep ended before the kill"
+    assert not (metrics.parent / "policy.safetensors").exists()
+
+    resumed = sweep(results, "td3", "--seeds", "0-1", "--episodes", str(episodes), *options)
+    assert "resuming at episode" in resumed.stdout
+    for seed in (0, 1):
+        reference = tmp_path / f"reference{seed}"
+        subprocess.run([*MINIRL, "train", "td3", "--seed", str(seed), "--episodes", str(episodes),
+                        *options, "--run-dir", str(reference)], check=True, capture_output=True)
+        folder = results / "Pendulum-v1" / "td3" / f"seed{seed}"
+        assert _without_wall(read_metrics(folder)) == _without_wall(read_metrics(reference))
+        assert (folder / "policy.safetensors").read_bytes() == \
+            (reference / "policy.safetensors").read_bytes()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_sweep_joins_a_ray_cluster_by_address(tmp_path):
+    port = _free_port()
+    ray = Path(sys.executable).with_name("ray")
+    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
+    head = subprocess.Popen([str(ray), "start", "--head", f"--port={port}",
+                             "--node-ip-address=127.0.0.1", "--num-cpus=1",
+                             "--include-dashboard=false", "--block"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.5)
+        time.sleep(3)  # the head's raylet comes up after its GCS port
+        result = sweep(tmp_path, "td3", "--seeds", "0", "--episodes", "2", *TINY_OFF_POLICY,
+                       "--address", f"127.0.0.1:{port}")
+        assert (tmp_path / "Pendulum-v1" / "td3" / "seed0" / "run.ipynb").is_file()
+        assert "td3 seed0" in result.stdout
+    finally:
+        head.send_signal(signal.SIGTERM)  # `ray start --block` stops what it started
+        head.wait(timeout=60)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["nosuchalgo", "--seeds", "0"], "unknown algorithm"),
+    (["td3", "--seeds", "4-1"], "--seeds"),
+    (["td3", "--seeds", "x"], "--seeds"),
+    (["td3", "--seeds", "0", "--no-such-field", "1"], "unrecognized arguments"),
+    (["td3,ppo", "--seeds", "0", "--actor-lr", "1e-3"], "ppo has no hyperparameter actor_lr"),
+    (["td3", "--seeds", "0", "--actor-lr", "fast"], "--actor-lr expects float"),
+    (["td3", "--seeds", "0", "--gamma", "2"], "gamma must be in"),
+    (["td3", "--seeds", "0", "--variant", "Bad Name"], "--variant"),
+    (["td3", "--seeds", "0", "--env", "CartPole-v1"], "continuous"),
+    (["td3", "--seeds", "0", "--address", "127.0.0.1:1"], "cannot reach a Ray cluster"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
+    result = sweep(tmp_path / "results", *args, check=False)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("minirl: error:"), result.stderr
+    assert message in lines[0]
+    assert not (tmp_path / "results").exists(), "bad input wrote something"
+
+
+def test_seed_specs():
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("0,3,7") == [0, 3, 7]
+    assert parse_seeds("0 3 7") == [0, 3, 7]
+    assert parse_seeds("0-2,9,1") == [0, 1, 2, 9]
+
+
+def test_progress_ignores_a_half_written_row():
+    text = "episode,env_steps,return,length,wall_seconds\n1,10,-5.0,10,0.5\n2,20,-3.0,10,1.0\n3,2"
+    assert progress_of(text) == {"episodes": 2, "env_steps": 20, "ma50": -4.0, "wall": 1.0}
