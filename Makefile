@@ -6,7 +6,16 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHAPTER_TESTS := build/chapter-tests
 
-.PHONY: help venv test unit chapters book lint bench clean
+.PHONY: help venv test unit chapters book lint bench clean sweep check-results
+
+# make sweep ALGOS="sac td3" SEEDS="0 1 2 3 4" [VARIANT=name] [SWEEP_ARGS="--episodes 500"]
+ALGOS ?= random ddpg td3 sac ppo
+SEEDS ?= 0-4
+VARIANT ?=
+SWEEP_ARGS ?=
+comma := ,
+empty :=
+space := $(empty) $(empty)
 
 help:
 	@echo "make book    build the course into book/_build/html (runs the chapters, cached)"
@@ -14,6 +23,8 @@ help:
 	@echo "make lint    ruff over the package, tests and chapters"
 	@echo "make bench   throughput of minirl against Stable-Baselines3 (installs SB3 into .venv)"
 	@echo "make clean   remove build outputs (keeps .venv and runs/)"
+	@echo "make sweep   train and evaluate ALGOS x SEEDS into results/ (skips finished runs)"
+	@echo "make check-results  rerun the first 20 episodes of every committed seed 0 and compare"
 
 venv: $(STAMP)
 
@@ -49,3 +60,9 @@ bench: $(STAMP)
 
 clean:
 	rm -rf book/_build build .pytest_cache
+
+sweep: $(STAMP)
+	$(BIN)/minirl sweep $(subst $(space),$(comma),$(strip $(ALGOS))) --seeds $(subst $(space),$(comma),$(strip $(SEEDS))) $(if $(VARIANT),--variant $(VARIANT)) $(SWEEP_ARGS)
+
+check-results: $(STAMP)
+	$(BIN)/minirl check-results

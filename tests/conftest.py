@@ -2,6 +2,7 @@
 
 import csv
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,21 @@ def run_cli(*args: str) -> int:
 def read_metrics(run_dir: Path) -> list[dict]:
     with open(Path(run_dir) / "metrics.csv", newline="") as handle:
         return list(csv.DictReader(handle))
+
+
+def wait_for_rows(run_dir: Path, rows: int, process, timeout: float = 120) -> None:
+    """Wait until the run writing `run_dir` has `rows` metrics rows, or its process has ended."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            return
+        try:
+            if len(read_metrics(run_dir)) >= rows:
+                return
+        except (OSError, KeyError):
+            pass
+        time.sleep(0.01)
+    raise TimeoutError("the run wrote no rows in time")
 
 
 def read_json(path: Path) -> dict:

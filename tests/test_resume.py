@@ -4,11 +4,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 import torch
-from conftest import TINY, read_metrics
+from conftest import TINY, read_metrics, wait_for_rows
 
 from minirl import rundir
 from minirl.checkpoint import load_weights
@@ -25,20 +24,6 @@ def _without_wall(rows):
     return [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]
 
 
-def _wait_for_rows(run_dir, rows, process, timeout=120):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            return
-        try:
-            if len(read_metrics(run_dir)) >= rows:
-                return
-        except (FileNotFoundError, OSError):
-            pass
-        time.sleep(0.02)
-    raise TimeoutError("the run wrote no rows in time")
-
-
 @pytest.mark.parametrize("algo", ["ddpg", "td3", "sac", "ppo"])
 def test_sigkilled_run_resumes_exactly(algo, tmp_path):
     episodes = 40 if algo == "ppo" else 7  # PPO is fast: give the kill time to land mid-run
@@ -48,7 +33,7 @@ def test_sigkilled_run_resumes_exactly(algo, tmp_path):
     killed = tmp_path / "killed"
     process = subprocess.Popen(_train_cmd(algo, killed, episodes), stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
-    _wait_for_rows(killed, 3, process)
+    wait_for_rows(killed, 3, process)
     process.send_signal(signal.SIGKILL)
     process.wait()
     assert len(read_metrics(killed)) < episodes, "the run finished before it could be killed"
@@ -73,7 +58,7 @@ def test_ctrl_c_checkpoints_and_exits_130(tmp_path):
     run = tmp_path / "run"
     process = subprocess.Popen(_train_cmd("td3", run, 50), stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
-    _wait_for_rows(run, 1, process)
+    wait_for_rows(run, 1, process)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err

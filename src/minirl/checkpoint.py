@@ -7,8 +7,13 @@ Loading never unpickles anything, so a checkpoint from a stranger cannot run cod
 
 Writes are atomic: the file is written beside its destination, flushed to disk, then renamed over
 it, so a run killed mid-write leaves the previous checkpoint intact.
+
+Every file also carries a SHA-256 of its tensors (and, for checkpoints, the algorithm, seed and
+config digest of the run it belongs to) in its metadata. safetensors itself has no checksum, so a
+flipped bit would otherwise load silently; here it is refused.
 """
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -20,6 +25,28 @@ from safetensors.torch import load_file, save_file
 from minirl.errors import UserError, first_line
 
 _TREE_KEY = "minirl.tree"
+_SHA_KEY = "minirl.sha256"
+
+
+def tensors_digest(tensors: dict[str, torch.Tensor]) -> str:
+    """SHA-256 over every tensor's name, dtype, shape and bytes, in name order."""
+    digest = hashlib.sha256()
+    for name in sorted(tensors):
+        tensor = tensors[name].detach().to("cpu").contiguous()
+        digest.update(f"{name}|{tensor.dtype}|{tuple(tensor.shape)}|".encode())
+        if tensor.numel():
+            digest.update(tensor.reshape(-1).view(torch.uint8).numpy())
+    return digest.hexdigest()
+
+
+def _verify(path: Path, tensors: dict, metadata: dict, required: bool) -> None:
+    expected = metadata.get(_SHA_KEY)
+    if expected is None:
+        if required:
+            raise UserError(f"{path} carries no checksum; minirl refuses to load it")
+        return
+    if tensors_digest(tensors) != expected:
+        raise UserError(f"{path} is damaged: its tensors do not match their checksum")
 
 
 def _flatten(value, tensors: dict[str, torch.Tensor]):
@@ -47,26 +74,89 @@ def _unflatten(value, tensors: dict[str, torch.Tensor]):
     return value
 
 
+def fsync_dir(folder: Path) -> None:
+    """Flush a folder's entries (a rename is durable only once its folder is synced)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def atomic_write(path: Path, write) -> None:
-    """Call `write(tmp_path)`, fsync the result, then rename it over `path`."""
+    """Call `write(tmp_path)`, fsync the result, then rename it over `path`.
+
+    If writing fails (a full or read-only disk), the half-written file is removed and `path` is
+    left as it was; the OSError goes to the caller.
+    """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
-    write(tmp)
-    with open(tmp, "rb+") as handle:
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as handle:
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    fsync_dir(path.parent)
 
 
-def save_state(path: Path, tree) -> None:
-    """Save a nested structure of tensors and JSON values to `path` (safetensors, atomic)."""
+def rotate_in(path: Path, previous: Path, write) -> None:
+    """Write a new `path` and keep the old one as `previous`, with `path` present at every instant.
+
+    The new file is written and synced beside `path`; the old one is hard-linked to `previous`
+    (so it never leaves `path`); then the new file is renamed over `path`.
+    """
+    path, previous = Path(path), Path(previous)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as handle:
+            os.fsync(handle.fileno())
+        if path.exists():
+            link = previous.with_name(f".{previous.name}.tmp")
+            link.unlink(missing_ok=True)
+            os.link(path, link)
+            os.replace(link, previous)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    fsync_dir(path.parent)
+
+
+def save_state(path: Path, tree, identity: dict[str, str] | None = None,
+               previous: Path | None = None) -> None:
+    """Save a nested structure of tensors and JSON values to `path` (safetensors, atomic).
+
+    `identity` (algorithm, seed, config digest) is stored beside the checksum and checked on load;
+    with `previous`, the file being replaced is kept there (see `rotate_in`).
+    """
     tensors: dict[str, torch.Tensor] = {}
     skeleton = _flatten(tree, tensors)
-    metadata = {_TREE_KEY: json.dumps(skeleton)}
-    atomic_write(path, lambda tmp: save_file(tensors, str(tmp), metadata=metadata))
+    metadata = {_TREE_KEY: json.dumps(skeleton), _SHA_KEY: tensors_digest(tensors),
+                **{f"minirl.{k}": str(v) for k, v in (identity or {}).items()}}
+
+    def write(tmp):
+        save_file(tensors, str(tmp), metadata=metadata)
+
+    if previous is None:
+        atomic_write(path, write)
+    else:
+        rotate_in(path, previous, write)
 
 
-def load_state(path: Path):
-    """Load what `save_state` wrote; a missing, truncated or foreign file raises `UserError`."""
+def load_state(path: Path, identity: dict[str, str] | None = None):
+    """Load what `save_state` wrote; a missing, damaged, foreign or crafted file raises UserError.
+
+    With `identity`, the file must have been written for that algorithm, seed and config.
+    """
     path = Path(path)
     if not path.is_file():
         raise UserError(f"no checkpoint at {path}")
@@ -75,23 +165,47 @@ def load_state(path: Path):
             metadata = handle.metadata() or {}
             tensors = {name: handle.get_tensor(name) for name in handle.keys()}  # noqa: SIM118
         skeleton = json.loads(metadata[_TREE_KEY])
-    except (SafetensorError, OSError, ValueError, KeyError) as exc:
+    except (SafetensorError, OSError, ValueError, KeyError, RecursionError) as exc:
         raise UserError(f"{path} is not a readable minirl checkpoint: {first_line(exc)}") from None
-    return _unflatten(skeleton, tensors)
+    _verify(path, tensors, metadata, required=True)
+    for key, value in (identity or {}).items():
+        found = metadata.get(f"minirl.{key}")
+        if found != str(value):
+            raise UserError(f"{path} belongs to another run ({key} {found!r}, this run {value!r})")
+    try:
+        return _unflatten(skeleton, tensors)
+    except (KeyError, TypeError, ValueError, RecursionError) as exc:
+        raise UserError(f"{path} is not a readable minirl checkpoint: {first_line(exc)}") from None
 
 
 def save_weights(path: Path, state_dict: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> None:
     """Save a flat `state_dict` (a policy's weights) as a plain safetensors file, atomically."""
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in state_dict.items()}
+    metadata = {**(metadata or {}), _SHA_KEY: tensors_digest(tensors)}
     atomic_write(path, lambda tmp: save_file(tensors, str(tmp), metadata=metadata))
 
 
+def read_metadata(path: Path) -> dict[str, str]:
+    """The metadata of a safetensors file ({} if it has none); a broken file raises UserError."""
+    try:
+        with safe_open(str(path), framework="pt") as handle:
+            return handle.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise UserError(f"{path} is not a readable safetensors file: {first_line(exc)}") from None
+
+
 def load_weights(path: Path) -> dict[str, torch.Tensor]:
-    """Load a flat safetensors state dict; anything else (a pickle, a truncated file) is refused."""
+    """Load a flat safetensors state dict; anything else (a pickle, a truncated file) is refused.
+
+    A file with a checksum must match it; files written before checksums existed (the earliest
+    committed policies) have none and are read as they are.
+    """
     path = Path(path)
     if not path.is_file():
         raise UserError(f"no weights at {path}")
     try:
-        return load_file(str(path))
+        tensors = load_file(str(path))
     except (SafetensorError, OSError, ValueError) as exc:
         raise UserError(f"{path} is not a readable safetensors file: {first_line(exc)}") from None
+    _verify(path, tensors, read_metadata(path), required=False)
+    return tensors

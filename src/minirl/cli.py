@@ -68,10 +68,32 @@ def train_command(argv: list[str]) -> int:
     kinds = field_types(module.Config)
     values = {name: parse_value(name, text, kinds[name])
               for name, text in vars(args).items() if name != "resume" and text is not None}
+    if args.resume:
+        values = _resumed_values(algo, module.Config, values)
     config = config_from_dict(module.Config, values)
     run_dir = module.train(config, resume=args.resume)
     print(run_dir)
     return 0
+
+
+def _resumed_values(algo: str, config_cls, given: dict) -> dict:
+    """The run directory's own config, with the options given on the command line on top.
+
+    So `minirl train ALGO --resume --run-dir DIR` resumes a run with its own options; an option
+    given that differs from the run's (other than its budget) is refused by the run itself.
+    """
+    from minirl import rundir
+
+    defaults = config_cls()
+    path = given.get("run_dir") or rundir.default_run_dir(
+        given.get("env_id", defaults.env_id), algo, given.get("seed", defaults.seed))
+    run = rundir.RunDir(path)
+    if not run.exists():
+        raise UserError(f"nothing to resume: {path} holds no run")
+    record = run.read_config(allow_module_env=":" in given.get("env_id", ""))
+    known = {f.name for f in dataclasses.fields(config_cls)}
+    stored = {k: v for k, v in record["config"].items() if k in known}
+    return {**stored, **given, "run_dir": str(path)}
 
 
 def evaluate_command(argv: list[str]) -> int:
@@ -137,6 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     except Diverged as exc:
         print(f"minirl: diverged: {exc}", file=sys.stderr)
         return 3
+    except OSError as exc:  # a full or read-only disk where nothing else caught it
+        print(f"minirl: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ class RunConfig:
     episodes: int = 500
     """Training budget in episodes (the report trains every agent for 500)."""
     total_steps: int | None = None
-    """Optional budget in environment steps; training stops at whichever budget ends first."""
+    """Optional budget in environment steps, checked when an episode ends; whichever budget ends first stops training."""
     run_dir: str | None = None
     """Where the run is written; default runs/<env_id>/<algo>/seed<seed>."""
     checkpoint_every: int = 10
@@ -52,6 +52,7 @@ class RunConfig:
             value = getattr(self, f.name)
             if isinstance(value, float):
                 require(math.isfinite(value), f"{f.name} must be a finite number, got {value}")
+        require(0 <= self.seed < 2**32, f"seed must be in [0, 2**32), got {self.seed}")
         require(self.episodes > 0, f"episodes must be positive, got {self.episodes}")
         require(
             self.total_steps is None or self.total_steps > 0,

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from minirl.errors import UserError
+from minirl.errors import UserError, first_line
 
 DEFAULT_ENV_ID = "BipedalWalker-v3"
 SOLVED_RETURN = {"BipedalWalker-v3": 300.0, "BipedalWalkerHardcore-v3": 300.0}
@@ -22,6 +22,8 @@ def make_env(env_id: str = DEFAULT_ENV_ID, render_mode: str | None = None, **kwa
         env = gym.make(env_id, render_mode=render_mode, **kwargs)
     except gym.error.Error as exc:  # NameNotFound, VersionNotFound, DependencyNotInstalled, ...
         raise UserError(f"cannot make environment {env_id!r}: {exc}") from None
+    except (ImportError, AttributeError) as exc:  # "module:Env" naming a missing module or class
+        raise UserError(f"cannot make environment {env_id!r}: {first_line(exc)}") from None
     if not isinstance(env.action_space, gym.spaces.Box):
         env.close()
         raise UserError(

@@ -12,9 +12,10 @@ import torch
 from tqdm import tqdm
 
 from minirl import algorithms, rundir
-from minirl.checkpoint import load_weights
+from minirl.checkpoint import load_weights, read_metadata
 from minirl.config import config_from_dict
 from minirl.envs import make_env
+from minirl.errors import UserError, first_line
 from minirl.provenance import provenance
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -66,11 +67,47 @@ def load_run_policy(path) -> tuple[str, object, Policy]:
     module = algorithms.get(record["algo"])
     config = config_from_dict(module.Config, dict(record["config"]))
     weights_file = run.file(rundir.WEIGHTS)
-    weights = load_weights(weights_file) if weights_file.exists() else {}
+    if not weights_file.is_file():
+        raise UserError(f"{run.path} has no {rundir.WEIGHTS}: the run has not finished training")
+    metadata = read_metadata(weights_file)
+    for key, expected in (("algo", record["algo"]), ("seed", str(config.seed))):
+        if key in metadata and metadata[key] != expected:
+            raise UserError(f"{weights_file} holds a {key} {metadata[key]!r} policy, but the run "
+                            f"is {key} {expected!r}")
+    weights = load_weights(weights_file)
+    broken = [k for k, t in weights.items() if t.is_floating_point() and not t.isfinite().all()]
+    if broken:
+        raise UserError(f"{weights_file} holds NaN or infinite weights ({', '.join(broken)})")
     env = make_env(config.env_id)
-    policy = module.load_policy(config, weights, env)
-    env.close()
+    try:
+        policy = module.load_policy(config, weights, env)
+    finally:
+        env.close()
     return record["algo"], config, policy
+
+
+def check_weights(module: torch.nn.Module, weights: dict, what: str = "policy") -> None:
+    """Refuse weights whose names, shapes or dtypes do not fit `module` (one clear line)."""
+    expected = module.state_dict()
+    missing, extra = sorted(set(expected) - set(weights)), sorted(set(weights) - set(expected))
+    if missing or extra:
+        raise UserError(f"the {what} weights do not fit this network: missing {missing or 'none'}"
+                        f", unexpected {extra or 'none'}")
+    for name, tensor in expected.items():
+        got = weights[name]
+        if got.shape != tensor.shape or got.dtype != tensor.dtype:
+            raise UserError(f"the {what} weight {name} is {got.dtype} {tuple(got.shape)}; this "
+                            f"network needs {tensor.dtype} {tuple(tensor.shape)}")
+
+
+def load_checked(module: torch.nn.Module, weights: dict, what: str = "policy") -> torch.nn.Module:
+    """`module.load_state_dict(weights)` after `check_weights`; returns the module."""
+    check_weights(module, weights, what)
+    try:
+        module.load_state_dict(weights)
+    except RuntimeError as exc:
+        raise UserError(f"the {what} weights do not fit this network: {first_line(exc)}") from None
+    return module
 
 
 def evaluate_run(path, episodes: int = 100, seed: int = 1000, progress: bool = True) -> dict:

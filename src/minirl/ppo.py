@@ -23,7 +23,7 @@ from torch import nn
 from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
-from minirl.evaluation import torch_policy
+from minirl.evaluation import load_checked, torch_policy
 from minirl.normalize import RewardScaler, RunningMeanStd
 from minirl.training import TrainingRun
 from minirl.vecenv import SeededVectorEnv
@@ -280,8 +280,7 @@ class EpisodeTotals(nn.Module):
 def load_policy(config: Config, weights: dict, env):
     """The deterministic policy (the Gaussian's mean, clipped to the bounds), for evaluation."""
     obs_dim, act_dim = space_dims(env)
-    policy = GaussianPolicy(obs_dim, act_dim, config)
-    policy.load_state_dict(weights)
+    policy = load_checked(GaussianPolicy(obs_dim, act_dim, config), weights)
     low = torch.as_tensor(env.action_space.low)
     high = torch.as_tensor(env.action_space.high)
     return torch_policy(lambda obs: torch.clamp(policy.eval()(obs), low, high))

@@ -9,10 +9,20 @@ Only `terminated` is stored, not `truncated`: a time-limit cut is not a real end
 so its next state is bootstrapped like any other (Gymnasium 1.x separates the two flags).
 """
 
+import os
 from typing import NamedTuple
 
 import numpy as np
 import torch
+
+from minirl.errors import UserError
+
+
+def _physical_memory() -> int:
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        return 2**63
 
 
 class Batch(NamedTuple):
@@ -30,6 +40,10 @@ class ReplayBuffer:
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
         self.width = 2 * obs_dim + act_dim + 2
         self.device = torch.device(device)
+        needed = capacity * self.width * 4
+        if needed > _physical_memory():
+            raise UserError(f"a replay buffer of {capacity:,} transitions needs "
+                            f"{needed / 2**30:.1f} GiB, more than this machine's memory")
         self._rows = np.zeros((capacity, self.width), dtype=np.float32)
         self._storage = torch.from_numpy(self._rows)  # shares memory with _rows
         if self.device.type != "cpu":
@@ -61,8 +75,10 @@ class ReplayBuffer:
         return {"rows": self._storage[:self.size].cpu().clone(), "size": self.size, "next": self._next}
 
     def load_state_dict(self, state: dict) -> None:
-        rows = state["rows"]
-        if rows.shape[1] != self.width or rows.shape[0] > self.capacity:
+        rows, size, next_row = state["rows"], int(state["size"]), int(state["next"])
+        if rows.dim() != 2 or rows.shape[1] != self.width or rows.shape[0] > self.capacity:
             raise ValueError(f"replay rows of shape {tuple(rows.shape)} do not fit this buffer")
+        if size != rows.shape[0] or not 0 <= next_row < self.capacity or rows.dtype != torch.float32:
+            raise ValueError(f"replay state (size {size}, next {next_row}) does not fit its rows")
         self._storage[: rows.shape[0]] = rows.to(self.device)
-        self.size, self._next = int(state["size"]), int(state["next"])
+        self.size, self._next = size, next_row

@@ -7,6 +7,7 @@
         policy.safetensors      the policy's weights
         checkpoint.safetensors  everything needed to resume (not committed to results/)
         checkpoint.prev.safetensors  the checkpoint before it, kept in case the newest is damaged
+        .lock                   held by the process training into the directory (one at a time)
 """
 
 import csv
@@ -23,6 +24,7 @@ EVAL = "eval.json"
 WEIGHTS = "policy.safetensors"
 CHECKPOINT = "checkpoint.safetensors"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.safetensors"
+LOCK = ".lock"
 
 METRIC_COLUMNS = ("episode", "env_steps", "return", "length", "wall_seconds")
 
@@ -58,13 +60,26 @@ class RunDir:
     def exists(self) -> bool:
         return self.file(CONFIG).exists()
 
-    def read_config(self) -> dict:
-        """The `{"algo", "config", "provenance"}` record written when the run started."""
+    def read_config(self, allow_module_env: bool = False) -> dict:
+        """The `{"algo", "config", "provenance"}` record written when the run started.
+
+        An `env_id` of the form `module:Env` makes Gymnasium import `module`, which would run
+        code named by a file; such ids are refused here unless `allow_module_env` (the same id
+        was typed on the command line).
+        """
         if not self.path.is_dir():
             raise UserError(f"{self.path} is not a run directory")
         record = read_json(self.file(CONFIG))
-        if not isinstance(record, dict) or not {"algo", "config"} <= set(record):
+        if (not isinstance(record, dict) or not isinstance(record.get("algo"), str)
+                or not isinstance(record.get("config"), dict)):
             raise UserError(f"{self.file(CONFIG)} is not a minirl run config")
+        env_id = record["config"].get("env_id", "")
+        if not isinstance(env_id, str):
+            raise UserError(f"{self.file(CONFIG)} is not a minirl run config (env_id {env_id!r})")
+        if ":" in env_id and not allow_module_env:
+            raise UserError(f"{self.file(CONFIG)} names the environment {env_id!r}, which would "
+                            f"import the module {env_id.split(':')[0]!r}; minirl imports only "
+                            "modules named on its command line")
         return record
 
     def write_config(self, record: dict) -> None:
@@ -78,11 +93,11 @@ class RunDir:
         with open(self.file(METRICS), newline="") as handle:
             return list(csv.DictReader(handle))
 
-    def open_metrics(self, columns: list[str], keep_episodes: int) -> "MetricsWriter":
-        """Open metrics.csv for appending, first cutting it to its first `keep_episodes` rows.
+    def metrics_rows(self, keep_episodes: int) -> list[dict]:
+        """The first `keep_episodes` rows of metrics.csv; fewer is an inconsistent run directory.
 
         Rows past the last checkpoint belong to episodes that a resumed run replays, so they are
-        dropped rather than duplicated; the file is rewritten atomically.
+        dropped rather than duplicated.
         """
         rows = self.read_metrics()[:keep_episodes]
         if len(rows) < keep_episodes:
@@ -90,6 +105,10 @@ class RunDir:
                 f"{self.file(METRICS)} has {len(rows)} rows but the checkpoint has {keep_episodes} "
                 "episodes; the run directory is inconsistent"
             )
+        return rows
+
+    def open_metrics(self, columns: list[str], rows: list[dict]) -> "MetricsWriter":
+        """Rewrite metrics.csv (atomically) with `rows`, then open it for appending."""
 
         def rewrite(tmp):
             with open(tmp, "w", newline="") as handle:

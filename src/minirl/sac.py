@@ -22,7 +22,7 @@ from torch import nn
 from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
-from minirl.evaluation import torch_policy
+from minirl.evaluation import load_checked, torch_policy
 from minirl.nets import CriticEnsemble, adam, frozen, gradient_step, mlp, polyak_update
 from minirl.replay import Batch, ReplayBuffer
 from minirl.training import TrainingRun
@@ -226,5 +226,4 @@ def load_policy(config: Config, weights: dict, env):
     obs_dim, act_dim = space_dims(env)
     hidden = (config.hidden_size,) * config.hidden_layers
     actor = Actor(obs_dim, act_dim, hidden, env.action_space.low, env.action_space.high)
-    actor.load_state_dict(weights)
-    return torch_policy(actor.eval())
+    return torch_policy(load_checked(actor, weights).eval())

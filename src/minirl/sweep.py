@@ -219,6 +219,8 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
     relative = Path("results") / spec.key
     folder = work / relative
     files = ray.get(store.fetch.remote(spec.key))
+    if not show_only and rundir.CHECKPOINT not in files:
+        files = {}  # killed before its first checkpoint: nothing to resume, start afresh
     write_files(folder, files)
     resumed_at = progress_of(files.get(rundir.METRICS, b"").decode())["episodes"]
     os.environ["OMP_NUM_THREADS"] = "1"
@@ -289,6 +291,9 @@ def start_ray(address: str | None, parallel: int | None):
         # Ray binds its servers to the loopback interface only when it believes that it is not
         # part of a cluster; this switch (read when ray is imported) says so on Linux too.
         os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+        # Ray runs its workers at niceness 15 by default, below every other job of the machine;
+        # a training run is the machine's main job here.
+        os.environ.setdefault("RAY_worker_niceness", "0")
     ray = _ray()
     kwargs = {"include_dashboard": False, "log_to_driver": False, "configure_logging": True,
               "logging_level": logging.ERROR}

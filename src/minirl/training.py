@@ -17,9 +17,24 @@ Resuming is exact: checkpoints are taken at episode boundaries and hold every mo
 buffer and random generator state, the training episodes are reset from seeds derived from the run
 seed and the episode index, and metrics.csv is cut back to the checkpoint's episode, so a killed
 and resumed run writes the same rows and ends with the same weights as one never interrupted.
+
+What holds when a run is stopped:
+
+- Ctrl-C (SIGINT) or SIGTERM (`timeout`, Ray, a batch scheduler): the run writes a checkpoint of
+  its state at the last consistent point, the end of the last finished episode (for PPO, the end
+  of its last update), kept in memory at every such point, and exits with status 130 or 143. A
+  second signal while that checkpoint is written is ignored. Resuming is exact.
+- SIGKILL or a power cut: the run loses the episodes since its last periodic checkpoint. The
+  checkpoint is rotated so that a complete one exists at every instant.
+- One process at a time: a lock in the run directory (released by the kernel if the process dies)
+  refuses a second writer.
 """
 
+import copy
 import dataclasses
+import fcntl
+import hashlib
+import json
 import logging
 import math
 import os
@@ -35,13 +50,27 @@ from tqdm import tqdm
 
 from minirl import rundir
 from minirl.checkpoint import load_state, save_state, save_weights
-from minirl.config import RunConfig, config_differences
+from minirl.config import RESUMABLE_FIELDS, RunConfig, config_differences
 from minirl.envs import episode_seed, make_env, seed_everything
 from minirl.errors import Diverged, Interrupted, UserError, first_line
 from minirl.provenance import now_utc, provenance
 
 # Progress lines go to the "minirl" logger: the CLI shows them on stderr, a notebook stays quiet.
 log = logging.getLogger("minirl")
+
+# The exit status of a run stopped by each signal: 128 + the signal number, as a shell reports it.
+STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+def config_digest(config: RunConfig) -> str:
+    """SHA-256 of the fields that make a run what it is (not its budget or location)."""
+    fields = {k: v for k, v in dataclasses.asdict(config).items() if k not in RESUMABLE_FIELDS}
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
+
+
+def resume_command(algo: str, path: Path) -> str:
+    """The command that resumes the run in `path` (its config is read from the directory)."""
+    return f"minirl train {algo} --resume --run-dir {path}"
 
 
 class TrainingRun:
@@ -51,8 +80,14 @@ class TrainingRun:
         self.algo = algo
         self.config = config
         self.resume = resume
+        if config.run_dir == "":
+            raise UserError("--run-dir must not be empty")
         path = config.run_dir or rundir.default_run_dir(config.env_id, algo, config.seed)
         self.dir = rundir.RunDir(path)
+        if self.dir.path.exists() and not self.dir.path.is_dir():
+            raise UserError(f"--run-dir {self.dir.path} is a file, not a directory")
+        if config.device.startswith("cuda") and not torch.cuda.is_available():
+            raise UserError(f"--device {config.device}: this machine's torch has no CUDA device")
         self._check_run_dir()
         # Make the env before writing anything, so that a bad env id leaves no directory behind.
         self.env = make_env(config.env_id)
@@ -69,19 +104,24 @@ class TrainingRun:
         self._components: dict = {}
         self._metrics = None
         self._progress = None
-        self._interrupted = False
+        self._stop_signal = None  # the signal that asked the run to stop, once one has
         self._checkpointed_episode = 0
+        self._snapshot = None  # the state at the last consistent point, saved on a signal
+        self._lock = None
+        self.identity = {"algo": algo, "seed": config.seed, "config": config_digest(config)}
 
     # --- setting up ----------------------------------------------------------------------
     def _check_run_dir(self) -> None:
         if not self.dir.exists():
+            if self.resume:
+                raise UserError(f"nothing to resume: {self.dir.path} holds no run")
             return
         if not self.resume:
             raise UserError(
                 f"{self.dir.path} already holds a run; pass --resume to continue it "
                 "or --run-dir to start another"
             )
-        old = self.dir.read_config()
+        old = self.dir.read_config(allow_module_env=":" in self.config.env_id)
         if old["algo"] != self.algo:
             raise UserError(f"{self.dir.path} holds a {old['algo']} run, not {self.algo}")
         changed = config_differences(old["config"], dataclasses.asdict(self.config))
@@ -91,51 +131,88 @@ class TrainingRun:
             raise UserError(f"--resume with a different config than {self.dir.path} ({details})")
 
     def __enter__(self) -> "TrainingRun":
-        self._previous_sigint = signal.signal(signal.SIGINT, self._on_sigint)
+        self._previous_handlers = {sig: signal.signal(sig, self._on_stop_signal)
+                                   for sig in STOP_SIGNALS}
         return self
 
-    def _on_sigint(self, signum, frame) -> None:
-        self._interrupted = True  # acted on at the next count_step(), between two env steps
+    def _on_stop_signal(self, signum, frame) -> None:
+        # Acted on at the next count_step(), between two environment steps; a second signal
+        # (while the checkpoint is written, say) changes nothing.
+        if self._stop_signal is None:
+            self._stop_signal = signum
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        signal.signal(signal.SIGINT, self._previous_sigint)
-        if self._progress is not None:
-            self._progress.close()
-        if self._metrics is not None:
-            self._metrics.close()
-        self.env.close()
-        if exc_type is Interrupted:
-            self._save_checkpoint()
-            print(f"\ninterrupted after {self.episode} episodes and {self.env_steps} steps; "
-                  f"checkpoint saved. Resume with: minirl train {self.algo} --resume "
-                  f"--run-dir {self.dir.path}", file=sys.stderr)  # always shown, even in Jupyter
-            raise SystemExit(130)
+        try:
+            if self._progress is not None:
+                self._progress.close()
+            if self._metrics is not None:
+                self._metrics.close()
+            self.env.close()
+            if exc_type is Interrupted:
+                self._save_checkpoint(self._snapshot)
+                episode = self._snapshot["counters"]["episode"] if self._snapshot else 0
+                name = signal.Signals(self._stop_signal).name
+                print(f"\n{name}: stopped; checkpoint saved at the end of episode {episode}. "
+                      f"Resume with: {resume_command(self.algo, self.dir.path)}",
+                      file=sys.stderr)  # always shown, even in Jupyter
+                raise SystemExit(STOP_SIGNALS[self._stop_signal])
+        finally:
+            # A process about to exit after a stop signal (the command line) ignores further
+            # signals, so a second Ctrl-C cannot interrupt its last steps; in Jupyter the kernel
+            # goes on, so its own handlers come back.
+            exiting = exc_type is Interrupted and "IPython" not in sys.modules
+            for sig, handler in self._previous_handlers.items():
+                signal.signal(sig, signal.SIG_IGN if exiting else handler)
+            if self._lock is not None:
+                self._lock.close()  # releases the lock
         return False
 
+    def _take_lock(self) -> None:
+        """Hold an exclusive lock on the run directory while this process trains into it."""
+        self.dir.path.mkdir(parents=True, exist_ok=True)
+        handle = open(self.dir.file(rundir.LOCK), "a+")  # noqa: SIM115 (closed in __exit__)
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            raise UserError(f"another process is training into {self.dir.path}") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        self._lock = handle
+
     def start(self, extra_metrics: tuple[str, ...] = (), **components) -> None:
-        """Register what a checkpoint holds (modules, optimisers, buffers); load it on resume."""
+        """Register what a checkpoint holds (modules, optimisers, buffers); load it on resume.
+
+        Everything that can be refused (a missing, damaged or foreign checkpoint, metrics.csv
+        shorter than the checkpoint) is checked before the run directory is written to.
+        """
         self._components = components
-        checkpoint = self.dir.file(rundir.CHECKPOINT)
-        if self.resume and checkpoint.exists():
-            try:
-                state = load_state(checkpoint)
-            except UserError as exc:
-                previous = self.dir.file(rundir.PREVIOUS_CHECKPOINT)
-                hint = (f"; the previous checkpoint is intact: `mv {previous} {checkpoint}` "
-                        "and --resume again to continue from it") if previous.exists() else ""
-                raise UserError(f"{exc}{hint}") from None
-            self._load_checkpoint(state)
-            log.info("resuming %s at episode %d, step %d", self.dir.path, self.episode,
-                     self.env_steps)
-            record = self.dir.read_config()
-            record.setdefault("resumed", []).append(
-                {"utc": now_utc(), "episode": self.episode, "provenance": provenance()})
-        else:
-            record = {"algo": self.algo, "config": dataclasses.asdict(self.config),
-                      "provenance": provenance()}
-        self.dir.write_config(record)
-        columns = [*rundir.METRIC_COLUMNS, *extra_metrics]
-        self._metrics = self.dir.open_metrics(columns, keep_episodes=self.episode)
+        self._clock = time.perf_counter()
+        created = not self.dir.path.exists()
+        try:
+            self._take_lock()
+            columns = [*rundir.METRIC_COLUMNS, *extra_metrics]
+            if self.resume:
+                record = self._resume()
+                rows = self.dir.metrics_rows(keep_episodes=self.episode)
+            else:
+                record = {"algo": self.algo, "config": dataclasses.asdict(self.config),
+                          "provenance": provenance()}
+                rows = []
+        except UserError:
+            if created and self._lock is not None:  # leave no trace of a refused fresh run
+                self._lock.close()
+                self._lock = None
+                self.dir.file(rundir.LOCK).unlink(missing_ok=True)
+                self.dir.path.rmdir()
+            raise
+        self._snapshot = self._state(copy_tensors=True)
+        if not self.resume:  # before config.json: a directory holding a run has a checkpoint
+            self._save_checkpoint(self._snapshot)
+        self._writing(lambda: self.dir.write_config(record))
+        self._metrics = self._writing(lambda: self.dir.open_metrics(columns, rows))
         self._progress = tqdm(total=self.config.episodes, initial=self.episode, unit="ep",
                               desc=f"{self.algo} seed {self.config.seed}", disable=None,
                               dynamic_ncols=True)
@@ -161,10 +238,44 @@ class TrainingRun:
         """The reset seed of the episode about to start."""
         return episode_seed(self.config.seed, self.episode)
 
+    def _resume(self) -> dict:
+        """Load the run's checkpoint (never start afresh in a directory that holds a run)."""
+        checkpoint = self.dir.file(rundir.CHECKPOINT)
+        previous = self.dir.file(rundir.PREVIOUS_CHECKPOINT)
+        if not checkpoint.exists():
+            found = " (only the previous checkpoint" + (
+                f", {previous.name}, is there: `mv {previous} {checkpoint}` and --resume again "
+                "to continue from it)") if previous.exists() else ""
+            raise UserError(f"{self.dir.path} holds a run but no checkpoint to resume from{found}")
+        try:
+            state = load_state(checkpoint, identity=self.identity)
+            self._load_checkpoint(state)
+        except UserError as exc:
+            hint = (f"; the previous checkpoint is intact: `mv {previous} {checkpoint}` "
+                    "and --resume again to continue from it") if previous.exists() else ""
+            raise UserError(f"{exc}{hint}") from None
+        log.info("resuming %s at episode %d, step %d", self.dir.path, self.episode,
+                 self.env_steps)
+        record = self.dir.read_config(allow_module_env=":" in self.config.env_id)
+        record["config"].update({k: v for k, v in dataclasses.asdict(self.config).items()
+                                 if k in RESUMABLE_FIELDS})
+        record.setdefault("resumed", []).append(
+            {"utc": now_utc(), "episode": self.episode, "provenance": provenance()})
+        return record
+
+    def _writing(self, write):
+        """Run `write()`; a full or read-only disk becomes one line (the checkpoint is kept)."""
+        try:
+            return write()
+        except OSError as exc:
+            raise UserError(f"cannot write into {self.dir.path}: {exc.strerror or exc}; "
+                            f"the last checkpoint (episode {self._checkpointed_episode}) "
+                            "is kept") from None
+
     def count_step(self, n: int = 1) -> None:
-        """Count `n` environment steps; a pending Ctrl-C is raised here, at a safe point."""
+        """Count `n` environment steps; a pending stop signal is raised here, at a safe point."""
         self.env_steps += n
-        if self._interrupted:
+        if self._stop_signal is not None:
             raise Interrupted
 
     def wall_seconds(self) -> float:
@@ -190,9 +301,16 @@ class TrainingRun:
             self.checkpoint_if_due()
 
     def checkpoint_if_due(self) -> None:
-        """Checkpoint if `checkpoint_every` episodes have finished since the last checkpoint."""
+        """Mark a consistent point; checkpoint if `checkpoint_every` episodes have finished since
+        the last checkpoint.
+
+        Every call keeps a copy of the state in memory, so that a stop signal before the next
+        consistent point saves this one (exact resume); a copy costs a few milliseconds even with
+        a full replay buffer, against seconds per episode.
+        """
+        self._snapshot = self._state(copy_tensors=True)
         if self.episode - self._checkpointed_episode >= self.config.checkpoint_every:
-            self._save_checkpoint()
+            self._save_checkpoint(self._snapshot)
 
     def finish(self, policy: torch.nn.Module | None) -> Path:
         """Save the policy weights and a final checkpoint; return the run directory.
@@ -204,10 +322,12 @@ class TrainingRun:
             log.info("stopped %s after %d episodes (resumable) -> %s", self.algo, self.episode,
                      self.dir.path)
             return self.dir.path
-        if policy is not None:
-            save_weights(self.dir.file(rundir.WEIGHTS), policy.state_dict(),
-                         metadata={"algo": self.algo})
         self._save_checkpoint()
+        if policy is not None:  # last: a policy file marks the run as finished
+            self._writing(lambda: save_weights(
+                self.dir.file(rundir.WEIGHTS), policy.state_dict(),
+                metadata={"algo": self.algo, "seed": str(self.config.seed)}))
+        # The step budget is checked when an episode ends, so a run may pass it by one episode.
         log.info("trained %s: %d episodes, %d steps, %.0f s -> %s", self.algo, self.episode,
                  self.env_steps, self.wall_seconds(), self.dir.path)
         return self.dir.path
@@ -224,9 +344,8 @@ class TrainingRun:
             raise Diverged(f"{', '.join(bad)} became NaN or infinite in episode {self.episode + 1}; "
                            f"the last good checkpoint in {self.dir.path} is kept")
 
-    def _save_checkpoint(self) -> None:
-        if not self._components:
-            return
+    def _state(self, copy_tensors: bool = False) -> dict:
+        """Everything a checkpoint holds; with `copy_tensors`, a copy that training cannot change."""
         state = {
             "counters": {"episode": self.episode, "env_steps": self.env_steps,
                          "wall_seconds": self.wall_seconds()},
@@ -238,28 +357,51 @@ class TrainingRun:
             },
             "components": {k: v.state_dict() for k, v in self._components.items()},
         }
-        current = self.dir.file(rundir.CHECKPOINT)
-        if current.exists():  # keep one older checkpoint, in case the newest is ever damaged
-            os.replace(current, self.dir.file(rundir.PREVIOUS_CHECKPOINT))
-        save_state(current, state)
-        self._checkpointed_episode = self.episode
+        return _copied(state) if copy_tensors else state
+
+    def _save_checkpoint(self, state: dict | None = None) -> None:
+        """Write `state` (by default the current one) as the checkpoint, keeping the one before."""
+        if not self._components:
+            return
+        state = state or self._state()
+        self._writing(lambda: save_state(self.dir.file(rundir.CHECKPOINT), state,
+                                         identity=self.identity,
+                                         previous=self.dir.file(rundir.PREVIOUS_CHECKPOINT)))
+        self._checkpointed_episode = state["counters"]["episode"]
 
     def _load_checkpoint(self, state: dict) -> None:
+        """Restore a checkpoint; anything that does not fit this agent raises UserError."""
         try:
             counters = state["counters"]
+            episode, env_steps = int(counters["episode"]), int(counters["env_steps"])
+            wall = float(counters["wall_seconds"])
+            if episode < 0 or env_steps < 0 or not math.isfinite(wall):
+                raise ValueError("negative or non-finite counters")
             for name, obj in self._components.items():
                 obj.load_state_dict(state["components"][name])
             rng = state["rng"]
-        except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+            torch.set_rng_state(rng["torch"])
+            np.random.set_state(_numpy_state_from_tree(rng["numpy"]))
+            random.setstate(_python_state_from_tree(rng["python"]))
+            self.env.action_space.np_random.bit_generator.state = rng["action_space"]
+        except (KeyError, TypeError, RuntimeError, ValueError, IndexError, AttributeError,
+                OverflowError) as exc:
             raise UserError(f"checkpoint in {self.dir.path} does not match this agent: "
                             f"{first_line(exc)}") from None
-        self.episode = self._checkpointed_episode = int(counters["episode"])
-        self.env_steps = int(counters["env_steps"])
-        self._wall_before = float(counters["wall_seconds"])
-        torch.set_rng_state(rng["torch"])
-        np.random.set_state(_numpy_state_from_tree(rng["numpy"]))
-        random.setstate(_python_state_from_tree(rng["python"]))
-        self.env.action_space.np_random.bit_generator.state = rng["action_space"]
+        self.episode = self._checkpointed_episode = episode
+        self.env_steps = env_steps
+        self._wall_before = wall
+
+
+def _copied(tree):
+    """A copy of a state tree: tensors cloned, containers rebuilt, plain values shared."""
+    if isinstance(tree, torch.Tensor):
+        return tree.detach().clone()
+    if isinstance(tree, dict):
+        return {k: _copied(v) for k, v in tree.items()}
+    if isinstance(tree, (list, tuple)):
+        return type(tree)(_copied(v) for v in tree)
+    return copy.copy(tree)
 
 
 def _numpy_state_to_tree(state) -> dict:

@@ -77,6 +77,9 @@ class SeededVectorEnv:
         self.episodes_started = int(state["episodes_started"])
         self._seeds = [int(s) for s in state["seeds"]]
         self._actions = [list(acts.numpy()) for acts in state["actions"]]
+        if self.episodes_started == 0:  # saved before the first reset: nothing to recreate
+            self.obs = None
+            return
         self.envs.reset(seed=self._seeds)
         obs = []
         for env, seed, actions in zip(self.envs.envs, self._seeds, self._actions, strict=True):
