@@ -23,6 +23,7 @@ from minirl.config import field_docs
         (["train", "random", "--env", "NoSuchEnv-v0"], "cannot make environment"),
         (["evaluate", "/nonexistent/run"], "is not a run directory"),
         (["nosuchcommand"], "unknown command"),
+        (["train", "sac", "--preset", "nope"], "no preset 'nope'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, message, capsys, tmp_path, monkeypatch):
@@ -72,3 +73,14 @@ def test_every_config_field_is_documented_and_settable(algo, capsys):
     out = capsys.readouterr().out
     for f in dataclasses.fields(config_cls):
         assert f"--{f.name.replace('_', '-')}" in out
+
+
+def test_a_preset_sets_its_values_and_options_beside_it_win():
+    from minirl import sac
+    from minirl.cli import _train_parser  # noqa: F401  (the parser lists the presets)
+    from minirl.config import config_from_dict, preset_values
+
+    values = {**preset_values(sac, "report-hardcore"), "actor_lr": 1e-4}
+    config = config_from_dict(sac.Config, values)
+    assert config.env_id == "BipedalWalkerHardcore-v3" and config.buffer_size == 1_000_000
+    assert config.target_entropy == -3.0 and config.actor_lr == 1e-4

@@ -155,6 +155,7 @@ def test_a_sweep_joins_a_ray_cluster_by_address(tmp_path):
     (["td3", "--seeds", "0", "--variant", "Bad Name"], "--variant"),
     (["td3", "--seeds", "0", "--env", "CartPole-v1"], "continuous"),
     (["td3", "--seeds", "0", "--address", "127.0.0.1:1"], "cannot reach a Ray cluster"),
+    (["sac", "--seeds", "0", "--preset", "nope"], "no preset 'nope'"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     result = sweep(tmp_path / "results", *args, check=False)

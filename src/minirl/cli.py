@@ -21,7 +21,8 @@ import sys
 import torch
 
 from minirl import algorithms
-from minirl.config import config_from_dict, field_docs, field_types, parse_value
+from minirl.config import (config_from_dict, field_docs, field_types, parse_value, preset_values,
+                           presets)
 from minirl.errors import Diverged, UserError
 
 # Short spellings of common fields: `--env` for `--env-id`.
@@ -40,6 +41,12 @@ def _train_parser(algo: str, config_cls) -> argparse.ArgumentParser:
                      description=(config_cls.__doc__ or "").strip().splitlines()[0])
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in the run directory from its last checkpoint")
+    named = presets(algorithms.get(algo))
+    listing = "; ".join(f"{name}: " + ", ".join(f"{k}={v}" for k, v in values.items())
+                        for name, values in named.items())
+    parser.add_argument("--preset", default=None, metavar="NAME",
+                        help=(f"start from a named set of values ({listing}); options given "
+                              "beside it win") if named else "no presets for this algorithm")
     docs = field_docs(config_cls)
     kinds = field_types(config_cls)
     for f in dataclasses.fields(config_cls):
@@ -66,8 +73,9 @@ def train_command(argv: list[str]) -> int:
     parser = _train_parser(algo, module.Config)
     args = parser.parse_args(rest)
     kinds = field_types(module.Config)
-    values = {name: parse_value(name, text, kinds[name])
-              for name, text in vars(args).items() if name != "resume" and text is not None}
+    values = {name: parse_value(name, text, kinds[name]) for name, text in vars(args).items()
+              if name not in ("resume", "preset") and text is not None}
+    values = {**preset_values(module, args.preset), **values}
     if args.resume:
         values = _resumed_values(algo, module.Config, values)
     config = config_from_dict(module.Config, values)

@@ -149,3 +149,20 @@ def config_differences(old: dict, new: dict) -> list[str]:
     old, new = json.loads(json.dumps(old)), json.loads(json.dumps(new))  # tuples become lists
     keys = (set(old) | set(new)) - RESUMABLE_FIELDS
     return sorted(k for k in keys if old.get(k) != new.get(k))
+
+
+def presets(module) -> dict[str, dict]:
+    """The named presets of an agent module (its `PRESETS`, {} if it has none)."""
+    return getattr(module, "PRESETS", {})
+
+
+def preset_values(module, name: str | None) -> dict:
+    """The Config values of preset `name` of `module` ({} for None); an unknown name is refused."""
+    if name is None:
+        return {}
+    known = presets(module)
+    if name not in known:
+        names = ", ".join(known) or "none"
+        raise UserError(f"{module.__name__.rsplit('.', 1)[-1]} has no preset {name!r} "
+                        f"(its presets: {names})")
+    return dict(known[name])

@@ -38,6 +38,26 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def code_hashes() -> dict[str, str]:
+    """SHA-256 of the source of every minirl module this process has imported, by file name.
+
+    A run records them, so that a chapter can tell whether the agent file (and the modules it
+    uses) that trained a committed run is the one in the reader's working tree.
+    """
+    import hashlib
+
+    package = Path(__file__).resolve().parent
+    hashes = {}
+    for module in list(sys.modules.values()):
+        file = getattr(module, "__file__", None)
+        if not file or not module.__name__.startswith("minirl"):
+            continue
+        path = Path(file).resolve()
+        if path.parent == package and path.suffix == ".py":
+            hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return dict(sorted(hashes.items()))
+
+
 def now_utc() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
@@ -58,6 +78,7 @@ def provenance() -> dict:
         "command": sweep["command"] if sweep else " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
         "started_utc": now_utc(),
         "versions": versions,
+        "code": code_hashes(),
         "host": {
             "name": socket.gethostname(),
             "cpu": cpu_model(),

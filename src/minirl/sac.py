@@ -74,6 +74,28 @@ class Config(RunConfig):
 # ANCHOR_END: config
 
 
+# ANCHOR: presets
+# Named sets of Config values beside the report's defaults: `minirl train sac --preset NAME`.
+PRESETS = {
+    # The report's SAC on BipedalWalkerHardcore-v3, its Table 4 (stopped there at episode 694).
+    # Fields the table does not give keep the defaults above (the report's Table 3).
+    "report-hardcore": {
+        "env_id": "BipedalWalkerHardcore-v3",
+        "episodes": 1500,
+        "batch_size": 256,
+        "buffer_size": 1_000_000,
+        "actor_lr": 3e-5,
+        "critic_lr": 3e-4,
+        "alpha_lr": 3e-4,
+        "gamma": 0.99,
+        "tau": 0.005,
+        "target_entropy": -3.0,
+        "hidden_size": 256,
+    },
+}
+# ANCHOR_END: presets
+
+
 # ANCHOR: networks
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # keeps the Gaussian from collapsing or exploding
 

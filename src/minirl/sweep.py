@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 
 from minirl import algorithms, rundir
-from minirl.config import config_from_dict, field_types, parse_value
+from minirl.config import config_from_dict, field_types, parse_value, preset_values
 from minirl.errors import UserError, first_line
 
 RUN_NOTEBOOK = Path(__file__).with_name("run_notebook.md")
@@ -265,13 +265,15 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
 
     watcher = threading.Thread(target=send_checkpoints, daemon=True)
     store.update.remote(spec.key, {}, {"episodes": resumed_at, "started": True,
-                                       "resumed_at": resumed_at, "host": socket.gethostname()})
+                                       "resumed_at": resumed_at, "host": socket.gethostname(),
+                                       "notebook_only": show_only})
     if not show_only:
         watcher.start()
     try:
+        # start_timeout: on a machine busy with other runs a kernel can take minutes to start.
         papermill.execute_notebook(str(source), str(folder / NOTEBOOK), parameters=parameters,
                                    cwd=str(work), kernel_name="python3", progress_bar=False,
-                                   log_output=False)
+                                   log_output=False, start_timeout=600)
     except papermill.PapermillExecutionError as exc:
         raise RunFailed(f"{spec.name}: {exc.ename}: {first_line(Exception(exc.evalue))}") from None
     finally:
@@ -336,7 +338,9 @@ class Reporter:
         if key not in self.started:
             self.started[key] = now
             self.last_line[key] = now
-            where = f"resuming at episode {info['resumed_at']}" if info.get("resumed_at") else "new"
+            where = ("its notebook, on its files" if info.get("notebook_only") else
+                     f"resuming at episode {info['resumed_at']}" if info.get("resumed_at")
+                     else "new")
             self.say(f"start {spec.name} ({where}, on {info.get('host', '?')})")
             return
         if now - self.last_line[key] < self.every or info.get("ma50") is None:
@@ -465,7 +469,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_specs(algos: list[str], seeds: list[int], options: dict[str, str],
                 variant: str | None, eval_episodes: int,
-                stop_after: int | None = None) -> list[RunSpec]:
+                stop_after: int | None = None, preset: str | None = None) -> list[RunSpec]:
     """One RunSpec per (algorithm, seed), each option parsed and checked by the algorithm's Config."""
     if variant is not None and not re.fullmatch(r"[a-z0-9][a-z0-9_-]*", variant):
         raise UserError(f"--variant expects a name of lowercase letters, digits, - and _, "
@@ -481,7 +485,7 @@ def build_specs(algos: list[str], seeds: list[int], options: dict[str, str],
             raise UserError(f"{algo} has no hyperparameter {', '.join(unknown)}")
         values = {name: parse_value(name, text, kinds[name]) for name, text in options.items()}
         values = {"env_id": module.Config.env_id, "episodes": module.Config.episodes,
-                  "total_steps": None, **values}
+                  "total_steps": None, **preset_values(module, preset), **values}
         if values["env_id"] not in checked_envs:  # an unknown id or a discrete action space
             make_env(values["env_id"]).close()
             checked_envs.add(values["env_id"])
@@ -499,6 +503,9 @@ def _sweep_parser(algos: list[str]) -> argparse.ArgumentParser:
                      "run through the run notebook, on Ray.")
     parser.add_argument("--seeds", required=True, help="seeds, e.g. 0-4 or 0,3,7")
     parser.add_argument("--variant", help="put the runs in <algo>_<variant>/ beside the defaults")
+    parser.add_argument("--preset", help="start from the algorithms' named preset (minirl train "
+                        "ALGO --help lists them); the runs go to <algo>_<preset>/ unless "
+                        "--variant says otherwise")
     parser.add_argument("--address", help="join the Ray cluster at HOST:PORT (a private network "
                         "you control: a Ray cluster runs any code sent to it)")
     parser.add_argument("--results", default="results", help="where runs are written (results/)")
@@ -532,9 +539,11 @@ def main(argv: list[str]) -> int:
         raise UserError(f"--eval-episodes must be non-negative, got {args.eval_episodes}")
     if args.parallel is not None and args.parallel <= 0:
         raise UserError(f"--parallel must be positive, got {args.parallel}")
-    fixed = {"seeds", "variant", "address", "results", "eval_episodes", "parallel", "report_every"}
+    fixed = {"seeds", "variant", "preset", "address", "results", "eval_episodes", "parallel",
+             "report_every"}
     options = {k: v for k, v in vars(args).items() if k not in fixed and v is not None}
-    specs = build_specs(algos, parse_seeds(args.seeds), options, args.variant, args.eval_episodes)
+    specs = build_specs(algos, parse_seeds(args.seeds), options, args.variant or args.preset,
+                        args.eval_episodes, preset=args.preset)
     command = shlex.join(["minirl", "sweep", *argv])
     try:
         run_sweep(specs, Path(args.results), args.address, args.parallel, args.report_every,
