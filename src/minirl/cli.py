@@ -21,8 +21,14 @@ import sys
 import torch
 
 from minirl import algorithms
-from minirl.config import (config_from_dict, field_docs, field_types, parse_value, preset_values,
-                           presets)
+from minirl.config import (
+    config_from_dict,
+    field_docs,
+    field_types,
+    parse_value,
+    preset_values,
+    presets,
+)
 from minirl.errors import Diverged, UserError
 
 # Short spellings of common fields: `--env` for `--env-id`.
