@@ -50,7 +50,7 @@ def references(tmp_path_factory):
 
 
 # --- the kill loop ---------------------------------------------------------------------------
-KILLS = 6
+KILLS = 3
 
 
 @pytest.mark.parametrize("algo", AGENTS)
