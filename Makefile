@@ -6,10 +6,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHAPTER_TESTS := build/chapter-tests
 
-.PHONY: help venv test unit chapters book lint bench clean
+.PHONY: help venv test unit chapters book check-book videos lint bench clean
 
 help:
 	@echo "make book    build the course into book/_build/html (runs the chapters, cached)"
+	@echo "make check-book  open every built page in headless Chromium: math typeset, media load, no errors, offline"
+	@echo "make videos  render the committed agents' videos into results/videos/ (commit them)"
 	@echo "make test    unit tests, then every chapter run by nbval with fast parameters"
 	@echo "make lint    ruff over the package, tests and chapters"
 	@echo "make bench   throughput of minirl against Stable-Baselines3 (installs SB3 into .venv)"
@@ -36,8 +38,20 @@ chapters: $(STAMP)
 	$(BIN)/python tests/prepare_chapters.py $(CHAPTER_TESTS)
 	$(BIN)/python -m pytest --nbval-lax --nbval-cell-timeout=900 -p no:cacheprovider $(CHAPTER_TESTS)
 
+# book/build.py runs jupyter-book with warnings as errors, printing one line per chapter (its
+# whole output goes to build/book.log, and is printed when the build fails).
 book: $(STAMP)
-	$(BIN)/jupyter-book build book --warningiserror --keep-going --quiet
+	$(BIN)/python book/build.py book
+
+# Needs `make book` first; installs Debian's Chromium when it is missing. Screenshots of every
+# page land in build/book-screenshots/.
+check-book: $(STAMP)
+	$(BIN)/python tests/check_book.py --html book/_build/html --out build/book-screenshots
+
+# One deterministic episode of each committed seed-0 policy (and the random walker), as MP4s with
+# JSON sidecars (weights' sha256, command, provenance); the chapters refuse outdated ones.
+videos: $(STAMP)
+	$(BIN)/python -m minirl.video
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks chapters

@@ -32,7 +32,15 @@ launch_buttons:
 sphinx:
   extra_extensions:
     - sphinx_proof
+  # The book reads offline (book/_ext/offline_book.py): MathJax comes from its own _static/mathjax/,
+  # copied there from the pinned django-static-mathjax, so equations render without a network.
+  local_extensions:
+    offline_book: _ext
   config:
+    mathjax_path: mathjax/tex-mml-chtml.js
+    # The theme's colour mode until the reader picks one; left empty, its script logs an error.
+    html_context:
+      default_mode: auto
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
     bibtex_reference_style: author_year

@@ -63,6 +63,7 @@ def test_a_raising_chapter_fails_the_book_build(tmp_path):
     book.mkdir()
     shutil.copy(ROOT / "book" / "_config.yml", book / "_config.yml")
     shutil.copy(ROOT / "book" / "references.bib", book / "references.bib")
+    shutil.copytree(ROOT / "book" / "_ext", book / "_ext")  # the config's local extension
     (book / "index.md").write_text("# Index\n\n```{bibliography}\n```\n")
     (book / "failing.md").write_text(FAILING_CHAPTER)
     (book / "_toc.yml").write_text("format: jb-book\nroot: index\nchapters:\n  - file: failing\n")
@@ -70,3 +71,4 @@ def test_a_raising_chapter_fails_the_book_build(tmp_path):
     result = subprocess.run([str(jupyter_book), "build", str(book), "--warningiserror", "--keep-going"],
                             capture_output=True, text=True)
     assert result.returncode != 0, result.stdout[-2000:]
+    assert "this chapter is broken" in result.stdout + result.stderr

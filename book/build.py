@@ -1,0 +1,83 @@
+"""`make book`, quietly: Jupyter Book's build with one line per chapter instead of its chatter.
+
+Runs `jupyter-book build book --warningiserror --keep-going` (warnings stay errors) and keeps its
+whole output in build/book.log. While it runs, it prints one line per chapter notebook: run now,
+with the seconds it took, or taken from the execution cache, with the seconds it took when it
+ran. When the build fails, it prints the whole log except the kernels' "running over TCP without
+encryption" warnings, so that errors and tracebacks show in full. Its exit status is Jupyter
+Book's.
+
+    python book/build.py [BOOK_DIR]
+"""
+
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+# Every kernel that Jupyter Book starts prints this once; it says nothing about the book.
+NOISE = re.compile(r"Kernel is running over TCP without encryption")
+# myst-nb's messages, each prefixed with the notebook's path by Sphinx.
+RAN = re.compile(r"^(?P<path>\S+): Executed notebook in (?P<seconds>[\d.]+) seconds")
+CACHED = re.compile(r"^(?P<path>\S+): Using cached notebook: ID=(?P<id>\d+)")
+
+
+def cached_seconds(cache_dir: Path, record_id: int) -> float | None:
+    """How long the cached notebook `record_id` ran when it was cached (None when unknown)."""
+    try:
+        from jupyter_cache import get_cache
+
+        return get_cache(str(cache_dir)).get_cache_record(record_id).data.get("execution_seconds")
+    except Exception:  # a summary line is not worth failing the build for
+        return None
+
+
+def chapter_line(line: str, book: Path) -> str | None:
+    """The one summary line for myst-nb's message `line`, or None when it is not about a notebook."""
+    if match := RAN.match(line):
+        seconds = float(match["seconds"])
+        return f"book: {name(match['path'], book):32s} ran     {seconds:6.1f} s"
+    if match := CACHED.match(line):
+        seconds = cached_seconds(book / "_build" / ".jupyter_cache", int(match["id"]))
+        took = f"{seconds:6.1f} s when it ran" if seconds is not None else ""
+        return f"book: {name(match['path'], book):32s} cached  {took}"
+    return None
+
+
+def name(path: str, book: Path) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(book.resolve()).with_suffix(""))
+    except ValueError:
+        return path
+
+
+def main(argv: list[str]) -> int:
+    book = Path(argv[0] if argv else "book")
+    log_path = Path("build") / "book.log"
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    jupyter_book = Path(sys.executable).parent / "jupyter-book"
+    command = [str(jupyter_book), "build", str(book), "--warningiserror", "--keep-going"]
+    start = time.monotonic()
+    lines = []
+    with open(log_path, "w") as log, subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"}) as build:
+        for line in build.stdout:
+            log.write(line)
+            lines.append(line)
+            if summary := chapter_line(line.strip(), book):
+                print(summary, flush=True)
+    seconds = time.monotonic() - start
+    if build.returncode != 0:
+        sys.stdout.writelines(line for line in lines if not NOISE.search(line))
+        print(f"book: FAILED (exit status {build.returncode}) after {seconds:.0f} s; "
+              f"the whole output is in {log_path}")
+        return build.returncode
+    print(f"book: built {book}/_build/html in {seconds:.0f} s (the whole output is in {log_path})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
