@@ -48,7 +48,7 @@ def chapter_line(line: str, book: Path) -> str | None:
 
 def name(path: str, book: Path) -> str:
     try:
-        return str(Path(path).resolve().relative_to(book.resolve()).with_suffix(""))
+        return str(Path(path).relative_to(book.absolute()).with_suffix(""))
     except ValueError:
         return path
 

@@ -8,8 +8,8 @@ check fails when a page
 - logs a JavaScript error (an uncaught exception, console.error, a failed resource load), or
 - requests anything that is not a local file (the book must read offline);
 it also fails when an HTML page or a style sheet points a script, style or font at the network.
-A screenshot of each page is saved under build/book-screenshots/ (plus one of the SAC chapter's
-key equations and one of the results page's videos), so a person can look at them.
+A screenshot of the top of each page is saved under build/book-screenshots/, plus one of the SAC
+chapter's key equations and one of each page's video, so a person can look at them.
 
 Chromium is driven through the DevTools protocol over a pipe (--remote-debugging-pipe), so no
 driver and no network port are needed.
@@ -39,10 +39,12 @@ CHROMIUM_FLAGS = [
 WINDOW = (1280, 900)
 LOCAL_SCHEMES = ("file:", "data:", "blob:", "about:", "chrome-error:", "devtools:")
 PAGE_TIMEOUT = 60  # seconds for one page to load, typeset and decode its media
+MAX_SHOWN = 12  # problems listed per page (a page without MathJax has one per equation)
 # Sections photographed on their own: (page, element id, screenshot name).
 SECTION_SHOTS = [
     ("chapters/05_sac.html", "key-equations", "05_sac-key-equations"),
-    ("chapters/08_results.html", None, "08_results-video"),  # None: the first video on the page
+    *((f"chapters/{chapter}.html", None, f"{chapter}-video")  # None: the first video on the page
+      for chapter in ("03_ddpg", "04_td3", "05_sac", "06_ppo", "08_results")),
 ]
 
 # What the page reports once MathJax has typeset it and its media have loaded (or failed).
@@ -182,7 +184,7 @@ class Browser:
         return result["result"].get("value")
 
     def screenshot(self, path: Path, clip: dict | None = None) -> None:
-        params = {"format": "png", "captureBeyondViewport": clip is not None}
+        params = {"format": "png"}
         if clip:
             params["clip"] = {**clip, "scale": 1}
         data = self.call("Page.captureScreenshot", session=True, **params)["data"]
@@ -265,19 +267,46 @@ def find_chromium() -> str:
     raise FileNotFoundError("no Chromium on PATH; `apt-get install -y chromium` installs it")
 
 
-def section_clip(browser: Browser, element_id: str | None) -> dict | None:
-    """The page rectangle of the section `element_id` (or of the first video's figure)."""
+def section_screenshot(browser: Browser, element_id: str | None, path: Path) -> bool:
+    """Photograph the section `element_id`, or the first video's figure (seeked to 12 s, when
+    the walkers are under way), with the sticky header hidden; False when there is none."""
     selector = (f"document.getElementById({json.dumps(element_id)})" if element_id else
                 "(document.querySelector('figure.minirl-video') || document.querySelector('video'))")
-    rect = browser.evaluate(f"""(() => {{
+    height = browser.evaluate(f"""(async () => {{
         const e = {selector};
         if (!e) return null;
-        e.scrollIntoView();
+        for (const other of document.querySelectorAll('*')) {{
+            const position = getComputedStyle(other).position;
+            if (position === 'fixed' || position === 'sticky') other.style.visibility = 'hidden';
+        }}
+        const video = e.tagName === 'VIDEO' ? e : e.querySelector('video');
+        if (video && video.duration > 12) {{
+            await new Promise(done => {{
+                video.addEventListener('seeked', done, {{once: true}});
+                setTimeout(done, 5000);
+                video.currentTime = 12;
+            }});
+        }}
+        return Math.ceil(e.getBoundingClientRect().height);
+    }})()""")
+    if not height:
+        return False
+    # A window as tall as the section shows it whole, without capturing beyond the viewport
+    # (which lays the page out again and moves it).
+    browser.call("Emulation.setDeviceMetricsOverride", session=True, width=WINDOW[0],
+                 height=min(max(height, WINDOW[1]), 4000), deviceScaleFactor=1, mobile=False)
+    rect = browser.evaluate(f"""(async () => {{
+        const e = {selector};
+        e.scrollIntoView({{block: 'start'}});
+        await new Promise(done => setTimeout(done, 300));
         const r = e.getBoundingClientRect();
         return {{x: r.left + window.scrollX, y: r.top + window.scrollY,
-                 width: r.width, height: Math.min(r.height, 2400)}};
+                 width: r.width, height: Math.min(r.height, 4000)}};
     }})()""")
-    return rect if rect and rect["width"] > 0 and rect["height"] > 0 else None
+    browser.screenshot(path, rect)
+    browser.call("Emulation.setDeviceMetricsOverride", session=True, width=WINDOW[0],
+                 height=WINDOW[1], deviceScaleFactor=1, mobile=False)
+    return True
 
 
 def check(html_root: Path, out: Path) -> int:
@@ -318,12 +347,9 @@ def check(html_root: Path, out: Path) -> int:
             stem = name.removesuffix(".html").replace("/", "__")
             browser.screenshot(out / f"{stem}.png")
             for shot_page, element_id, shot_name in SECTION_SHOTS:
-                if shot_page == name:
-                    clip = section_clip(browser, element_id)
-                    if clip is None:
-                        problems.append(f"no {element_id or 'video'} to photograph for {shot_name}")
-                    else:
-                        browser.screenshot(out / f"{shot_name}.png", clip)
+                if shot_page == name and not section_screenshot(browser, element_id,
+                                                                out / f"{shot_name}.png"):
+                    problems.append(f"no {element_id or 'video'} to photograph for {shot_name}")
             if problems:
                 failures.setdefault(name, []).extend(dict.fromkeys(problems))  # once each
             summary = (f"{report['typeset']} equations, {report['images']} images, "
@@ -332,8 +358,10 @@ def check(html_root: Path, out: Path) -> int:
     finally:
         browser.close()
     for name, problems in sorted(failures.items()):
-        for problem in problems:
+        for problem in problems[:MAX_SHOWN]:
             print(f"check-book: {name}: {problem}", file=sys.stderr)
+        if len(problems) > MAX_SHOWN:
+            print(f"check-book: {name}: ... and {len(problems) - MAX_SHOWN} more", file=sys.stderr)
     print(f"check-book: {len(all_pages)} pages in {time.monotonic() - start:.0f} s, "
           f"{len(failures)} with problems; screenshots in {out}")
     return 1 if failures else 0

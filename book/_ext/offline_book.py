@@ -6,8 +6,9 @@
   this extension copies that folder to _static/mathjax/ of the HTML output, and _config.yml sets
   `mathjax_path: mathjax/tex-mml-chtml.js` (relative to _static). MathJax finds its fonts and
   extensions next to that script.
-- An inline script added twice is kept once: sphinx-thebe adds its `const THEBE_JS_URL = ...`
-  twice, and the second copy throws "Identifier has already been declared" on every page.
+- An inline script added twice is kept once: sphinx-thebe's `const THEBE_JS_URL = ...` reaches
+  every page twice (once with the filename None, once with ''), and the second copy throws
+  "Identifier 'THEBE_JS_URL' has already been declared".
 
 `make check-book` (tests/check_book.py) opens every page in Chromium and fails on either problem.
 """
@@ -41,8 +42,16 @@ def copy_mathjax(app, exception) -> None:
 
 
 def drop_repeated_scripts(app, pagename, templatename, context, doctree) -> None:
+    """Keep the first of scripts that differ only in a filename of None versus '' (inline ones)."""
+    kept, seen = [], set()
+    for script in context.get("script_files", []):
+        attributes = getattr(script, "attributes", {})
+        key = (getattr(script, "filename", script) or None, tuple(sorted(attributes.items())))
+        if key not in seen:
+            seen.add(key)
+            kept.append(script)
     if "script_files" in context:
-        context["script_files"] = list(dict.fromkeys(context["script_files"]))
+        context["script_files"] = kept
 
 
 def setup(app):

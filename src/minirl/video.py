@@ -22,7 +22,6 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import imageio_ffmpeg
 import numpy as np
 import torch
 from PIL import Image, ImageDraw, ImageFont
@@ -122,6 +121,8 @@ class Mp4Writer:
     """Frames in, an H.264 MP4 out, through the ffmpeg binary of imageio-ffmpeg."""
 
     def __init__(self, path: Path, size: tuple[int, int], fps: int = FPS):
+        import imageio_ffmpeg  # here, so that showing a video in the book does not load it
+
         self.path = Path(path)
         self.writer = imageio_ffmpeg.write_frames(
             str(self.path), size, fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=None,
