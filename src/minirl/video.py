@@ -1,7 +1,7 @@
 """Videos of the committed agents walking: one full deterministic episode each, rendered headless.
 
-`make videos` (``python -m minirl.video``) renders, for the random walker and the committed seed-0
-policy of each algorithm, the episode that evaluation episode 0 plays (reset seed 1000), and
+`make videos` (``python -m minirl.video``) renders, for the committed seed-0 policy of each
+algorithm and of the random walker, the episode that evaluation episode 0 plays (reset seed 1000), and
 writes it to results/videos/<agent>.mp4, plus side_by_side.mp4 with all five on that same
 terrain. Each video has a JSON sidecar with the sha256 of the weights it shows and the command
 that made it. The chapters embed them with `show_video` and `show_side_by_side`, which refuse a
@@ -23,10 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 from PIL import Image, ImageDraw, ImageFont
 
-from minirl import random_agent, rundir
+from minirl import rundir
 from minirl.envs import DEFAULT_ENV_ID, make_env
 from minirl.errors import UserError, first_line
 from minirl.evaluation import load_run_policy
@@ -76,12 +75,7 @@ class Episode:
 
 
 def agent_policy(agent: str, env_id: str = DEFAULT_ENV_ID):
-    """(policy, weights file or None) of `agent`: the random walker, or a committed seed-0 run."""
-    if agent == "random":
-        env = make_env(env_id)
-        policy = random_agent.load_policy(random_agent.Config(), {}, env)
-        env.close()
-        return policy, None
+    """(policy, weights file) of `agent`'s committed seed-0 run (the random walker's included)."""
     run = committed_run(agent, SEED, env_id)
     weights = run / rundir.WEIGHTS
     if not weights.exists():
@@ -140,13 +134,12 @@ class Mp4Writer:
 
 def render_episode(agent: str, policy, mp4: Path, env_id: str = DEFAULT_ENV_ID,
                    reset_seed: int = RESET_SEED, max_steps: int | None = None) -> Episode:
-    """Play `policy` (of `agent`) for one deterministic episode from `reset_seed`, writing its video to `mp4`.
+    """Play `policy` (of `agent`) for one episode from `reset_seed`, writing its video to `mp4`.
 
-    The random walker's actions come from torch's generator, seeded with `reset_seed` as
-    `evaluate` seeds it, so every agent's video is its evaluation episode 0.
+    `policy` must be freshly loaded: the random walker's actions come from a generator that
+    `load_policy` seeds, so its video, like every other agent's, is its evaluation episode 0.
     """
     env = make_env(env_id, render_mode="rgb_array")
-    torch.manual_seed(reset_seed)
     obs, _ = env.reset(seed=reset_seed)
     height, width, _ = env.render().shape
     writer = Mp4Writer(mp4, (width, height))
@@ -196,13 +189,11 @@ def side_by_side(episodes: list[Episode], mp4: Path) -> None:
         writer.close()
 
 
-def record(agent: str, episode: Episode, mp4: Path, weights: Path | None, env_id: str,
+def record(agent: str, episode: Episode, mp4: Path, weights: Path, env_id: str,
            reset_seed: int) -> dict:
     return {
         "video": mp4.name, "bytes": mp4.stat().st_size, "agent": agent, "env_id": env_id,
-        "policy": (display_path(weights) if weights else
-                   f"uniform random actions, torch's generator seeded with {reset_seed}"),
-        "weights_sha256": sha256(weights) if weights else None,
+        "policy": display_path(weights), "weights_sha256": sha256(weights),
         "reset_seed": reset_seed, "return": episode.episode_return, "length": episode.length,
         "outcome": episode.outcome, "fps": FPS, "steps_per_frame": STEPS_PER_FRAME,
     }
@@ -225,6 +216,11 @@ def make_videos(out: Path, agents=AGENTS, env_id: str = DEFAULT_ENV_ID,
         info = record(agent, episode, mp4, weights, env_id, reset_seed)
         write_json(out / f"{agent}.json", {**info, **made})
         print(f"{display_path(mp4)}: {LABELS[agent]} {episode.summary()}, {info['bytes'] / 1e6:.2f} MB")
+        evaluation = load_eval(committed_run(agent, SEED, env_id))
+        if (max_steps is None and evaluation is not None and reset_seed == evaluation["seed"]
+                and abs(evaluation["returns"][0] - episode.episode_return) > 1e-6):
+            print(f"  note: its eval.json gives episode 0 the return {evaluation['returns'][0]:.1f}; "
+                  "the code or the weights changed after that evaluation")
         episodes.append(episode)
         records.append(info)
     mp4 = out / "side_by_side.mp4"
@@ -246,7 +242,7 @@ def load_record(name: str, folder: Path | None = None) -> dict:
         raise FileNotFoundError(f"{display_path(sidecar)} is missing; `{COMMAND}` renders it")
     data = json.loads(sidecar.read_text())
     for info in data.get("agents", [data]):
-        if info["weights_sha256"] and sha256(repo_root() / info["policy"]) != info["weights_sha256"]:
+        if sha256(repo_root() / info["policy"]) != info["weights_sha256"]:
             raise RuntimeError(f"{display_path(folder / info['video'])} shows other weights than "
                                f"the committed {info['policy']}; `{COMMAND}` renders it again")
     return data
@@ -281,12 +277,13 @@ class Video:
 
 def caption(info: dict) -> str:
     episode = Episode(info["agent"], info["return"], info["length"], info["outcome"])
-    who = ("The random walker" if info["agent"] == "random" else
+    who = ("The random walker (seed 0)" if info["agent"] == "random" else
            f"{LABELS[info['agent']]}'s committed policy (seed {SEED})")
-    text = (f"{who}, one deterministic episode on the terrain of evaluation episode 0 (reset seed "
+    kind = "one episode" if info["agent"] == "random" else "one deterministic episode"
+    text = (f"{who}, {kind} on the terrain of evaluation episode 0 (reset seed "
             f"{info['reset_seed']}): it {episode.summary()}.")
     evaluation = load_eval(committed_run(info["agent"], SEED, info["env_id"]))
-    if info["agent"] != "random" and evaluation is not None:
+    if evaluation is not None:
         text += (f" Over all {evaluation['episodes']} evaluation episodes it averages "
                  f"{evaluation['mean']:.1f}.")
     return text + f" Real time; the last frame is held for {HOLD_SECONDS} s."
@@ -308,9 +305,9 @@ def show_side_by_side(folder: Path | None = None) -> Video:
         f"{LABELS[a['agent']]} " + Episode(a["agent"], a["return"], a["length"], a["outcome"]).summary()
         for a in agents)
     text = (f"{', '.join(LABELS[a['agent']] for a in agents)} on the same terrain (reset seed "
-            f"{agents[0]['reset_seed']}, evaluation episode 0), each deterministic except the "
-            f"random walker, whose actions are seeded. {outcomes}. A panel greys out when its "
-            "episode ends.")
+            f"{agents[0]['reset_seed']}, evaluation episode 0), each the committed seed-0 agent, "
+            f"deterministic except the random walker, whose actions are seeded. {outcomes}. "
+            "A panel greys out when its episode ends.")
     return Video(video_html(mp4, text, width=800))
 
 
