@@ -1,0 +1,164 @@
+"""Statistics for comparing a handful of agents: IQM, bootstrap intervals, profiles, P(X > Y).
+
+The definitions follow Agarwal et al., "Deep Reinforcement Learning at the Edge of the Statistical
+Precipice" (NeurIPS 2021) and their `rliable` library, computed here with NumPy and SciPy:
+
+- the interquartile mean (IQM) is the mean of the middle half of the scores,
+  `scipy.stats.trim_mean(scores, 0.25)` over every score pooled;
+- a confidence interval is a percentile interval of a *stratified bootstrap*: each task (here an
+  environment) is a stratum, and within it the runs are drawn again with replacement;
+- a performance profile is the fraction of scores above each threshold tau, with a bootstrap band;
+- the probability of improvement P(X > Y) is the Mann-Whitney U statistic divided by the number
+  of pairs: the chance that a run of X scores higher than a run of Y, ties counting one half.
+
+One difference from rliable, and why: rliable resamples runs independently at every position of
+its score array. Our score array for one agent is its 100 evaluation episodes, and those are not
+independent of each other (a poor agent is poor on every terrain), so here the unit of
+resampling is the whole agent, with all of its episodes. A repeat of the experiment draws new
+agents, not new episodes of the same agents, and the interval says how much that would move the
+statistic.
+
+Every bootstrap draws from `numpy.random.default_rng(seed)`, so the same seed gives the same
+interval.
+"""
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import scipy.stats
+
+CONFIDENCE = 0.95
+INTERVAL_REPS = 50_000  # rliable's default for interval estimates
+PROFILE_REPS = 2_000  # rliable's default for performance profiles
+_CHUNK = 2_000  # bootstrap replicates computed at once (bounds the memory of one batch)
+
+
+def iqm(scores) -> float:
+    """Interquartile mean: the mean of the scores left after cutting a quarter at each end."""
+    return float(scipy.stats.trim_mean(np.ravel(np.asarray(scores, dtype=float)), 0.25))
+
+
+def _as_tasks(runs) -> list[np.ndarray]:
+    """One [runs, scores per run] array per task; `runs` is one such array or a list of them."""
+    if isinstance(runs, np.ndarray) and runs.ndim == 2:
+        return [runs.astype(float)]
+    tasks = [np.atleast_2d(np.asarray(task, dtype=float)) for task in runs]
+    if not tasks or any(task.ndim != 2 or len(task) == 0 for task in tasks):
+        raise ValueError("every task needs a [runs, scores] array with at least one run")
+    return tasks
+
+
+def stratified_bootstrap(statistic: Callable[..., np.ndarray], runs, reps: int = INTERVAL_REPS,
+                         seed: int = 0) -> np.ndarray:
+    """`statistic` on `reps` resamples of the runs, drawn again within each task.
+
+    `runs` is one array of shape [runs, scores per run] (one task) or a list of them. Each
+    replicate draws, within every task, as many runs as it has, with replacement, keeping each
+    run's scores together. `statistic` receives the replicate as an array of shape
+    [reps in this batch, runs, scores per run] per task (one array, or a list for several tasks)
+    and returns one value per replicate, or one row of values per replicate.
+    """
+    tasks = _as_tasks(runs)
+    rng = np.random.default_rng(seed)
+    out = []
+    for start in range(0, reps, _CHUNK):
+        n = min(_CHUNK, reps - start)
+        resampled = [task[rng.integers(0, len(task), size=(n, len(task)))] for task in tasks]
+        out.append(np.asarray(statistic(resampled[0] if len(tasks) == 1 else resampled)))
+    return np.concatenate(out, axis=0)
+
+
+def percentile_interval(replicates: np.ndarray, confidence: float = CONFIDENCE) -> np.ndarray:
+    """The percentile interval of bootstrap replicates: [low, high] along their first axis."""
+    tail = (1 - confidence) / 2 * 100
+    return np.percentile(replicates, [tail, 100 - tail], axis=0)
+
+
+def _pooled(batch) -> np.ndarray:
+    """A replicate batch as [reps, every score of every task], for statistics over all scores."""
+    batches = batch if isinstance(batch, list) else [batch]
+    return np.concatenate([b.reshape(len(b), -1) for b in batches], axis=1)
+
+
+def iqm_interval(runs, reps: int = INTERVAL_REPS, confidence: float = CONFIDENCE,
+                 seed: int = 0) -> tuple[float, float, float]:
+    """IQM of every score of every run, and its stratified-bootstrap interval over runs.
+
+    Returns (iqm, low, high).
+    """
+    tasks = _as_tasks(runs)
+    replicates = stratified_bootstrap(
+        lambda batch: scipy.stats.trim_mean(_pooled(batch), 0.25, axis=1), tasks, reps, seed)
+    low, high = percentile_interval(replicates, confidence)
+    return iqm(np.concatenate([t.ravel() for t in tasks])), float(low), float(high)
+
+
+def performance_profile(runs, taus: Sequence[float], reps: int = PROFILE_REPS,
+                        confidence: float = CONFIDENCE, seed: int = 0):
+    """Fraction of all scores above each tau, with its bootstrap band over runs.
+
+    Returns (profile, low, high), three arrays with one value per tau.
+    """
+    tasks = _as_tasks(runs)
+    taus = np.asarray(taus, dtype=float)
+    # A run's scores travel together, so the pooled fraction of a replicate is the average of its
+    # runs' own fractions, each weighted by its number of scores: computing those fractions once
+    # keeps the bootstrap at [reps, runs, taus] instead of [reps, scores, taus].
+    per_run = [(task[:, :, None] > taus).mean(axis=1) for task in tasks]
+    weights = [task.shape[1] for task in tasks]
+    total = sum(w * len(task) for w, task in zip(weights, tasks, strict=True))
+
+    def fractions(batch):
+        batches = batch if isinstance(batch, list) else [batch]
+        return sum(w * b.sum(axis=1) for w, b in zip(weights, batches, strict=True)) / total
+
+    replicates = stratified_bootstrap(fractions, per_run, reps, seed)
+    low, high = percentile_interval(replicates, confidence)
+    pooled = np.concatenate([t.ravel() for t in tasks])
+    return (pooled[:, None] > taus).mean(axis=0), low, high
+
+
+def probability_of_improvement(x_scores, y_scores) -> float:
+    """P(X > Y): the chance that a run of X scores above a run of Y, ties counting one half.
+
+    `x_scores` and `y_scores` hold one score per run (for us, an agent's evaluation mean).
+    This is the Mann-Whitney U statistic of X against Y divided by the number of pairs.
+    """
+    x, y = np.ravel(np.asarray(x_scores, dtype=float)), np.ravel(np.asarray(y_scores, dtype=float))
+    if len(x) == 0 or len(y) == 0:
+        raise ValueError("both algorithms need at least one run")
+    u = scipy.stats.mannwhitneyu(x, y, alternative="greater").statistic
+    return float(u / (len(x) * len(y)))
+
+
+def improvement_interval(x_scores, y_scores, reps: int = INTERVAL_REPS,
+                         confidence: float = CONFIDENCE, seed: int = 0) -> tuple[float, float, float]:
+    """P(X > Y) and its bootstrap interval, the runs of X and of Y drawn again independently.
+
+    Returns (probability, low, high).
+    """
+    x, y = np.ravel(np.asarray(x_scores, dtype=float)), np.ravel(np.asarray(y_scores, dtype=float))
+    rng = np.random.default_rng(seed)
+    replicates = []
+    for start in range(0, reps, _CHUNK):
+        n = min(_CHUNK, reps - start)
+        xs = x[rng.integers(0, len(x), size=(n, len(x)))]
+        ys = y[rng.integers(0, len(y), size=(n, len(y)))]
+        # The U statistic of each replicate at once: wins count 1, ties one half.
+        wins = (xs[:, :, None] > ys[:, None, :]).sum(axis=(1, 2))
+        ties = (xs[:, :, None] == ys[:, None, :]).sum(axis=(1, 2))
+        replicates.append((wins + 0.5 * ties) / (len(x) * len(y)))
+    low, high = percentile_interval(np.concatenate(replicates), confidence)
+    return probability_of_improvement(x, y), float(low), float(high)
+
+
+def mean_band(curves: np.ndarray, reps: int = PROFILE_REPS, confidence: float = CONFIDENCE,
+              seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean of several runs' curves (rows of `curves`) at each point, with a bootstrap band.
+
+    Returns (mean, low, high), each with one value per column of `curves`.
+    """
+    curves = np.asarray(curves, dtype=float)
+    replicates = stratified_bootstrap(lambda batch: batch.mean(axis=1), curves, reps, seed)
+    low, high = percentile_interval(replicates, confidence)
+    return curves.mean(axis=0), low, high
