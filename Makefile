@@ -6,10 +6,11 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHAPTER_TESTS := build/chapter-tests
 
-.PHONY: help venv test unit chapters book lint bench clean
+.PHONY: help venv test unit chapters book results lint bench clean
 
 help:
 	@echo "make book    build the course into book/_build/html (runs the chapters, cached)"
+	@echo "make results rebuild the results part alone from results/ into $(RESULTS_BOOK)/_build/html"
 	@echo "make test    unit tests, then every chapter run by nbval with fast parameters"
 	@echo "make lint    ruff over the package, tests and chapters"
 	@echo "make bench   throughput of minirl against Stable-Baselines3 (installs SB3 into .venv)"
@@ -38,6 +39,23 @@ chapters: $(STAMP)
 
 book: $(STAMP)
 	$(BIN)/jupyter-book build book --warningiserror --keep-going --quiet
+
+# The results part alone (the front page and the results chapter), executed afresh from results/
+# without running any other chapter, so it takes seconds, not the whole book's time. Its links to
+# other chapters are left unresolved there (plain text); `make book` builds the book with them.
+# (`make book` re-executes the results chapter on every build too: its mystnb execution_mode is
+# "force", since the runs it reads can change while its source does not.)
+RESULTS_BOOK := build/results-book
+results: $(STAMP)
+	mkdir -p $(RESULTS_BOOK)
+	printf 'format: jb-book\nroot: index\nchapters:\n  - file: chapters/07_results\n' > $(RESULTS_BOOK)/_toc.yml
+	$(BIN)/python -c "import yaml; c = yaml.safe_load(open('book/_config.yml')); \
+	  s = c['sphinx']['config']; s['suppress_warnings'] = s.get('suppress_warnings', []) + ['ref.doc', 'ref.ref', 'myst.xref_missing']; \
+	  yaml.safe_dump(c, open('$(RESULTS_BOOK)/_config.yml', 'w'), allow_unicode=True)"
+	$(BIN)/jupyter-book build book --toc $(CURDIR)/$(RESULTS_BOOK)/_toc.yml \
+	  --config $(CURDIR)/$(RESULTS_BOOK)/_config.yml --path-output $(CURDIR)/$(RESULTS_BOOK) \
+	  --warningiserror --keep-going --quiet
+	@echo "results part: $(RESULTS_BOOK)/_build/html/chapters/07_results.html"
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks chapters

@@ -19,7 +19,7 @@ parts:
   - caption: Results
     numbered: true
     chapters:
-      - file: chapters/08_results
+      - file: chapters/07_results
   - caption: Appendix
     chapters:
-      - file: chapters/07_making_it_fast
+      - file: chapters/08_making_it_fast

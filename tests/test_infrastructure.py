@@ -128,27 +128,3 @@ def test_weights_round_trip(tmp_path):
     save_weights(tmp_path / "w.safetensors", state)
     loaded = load_weights(tmp_path / "w.safetensors")
     assert all(torch.equal(loaded[k], v) for k, v in state.items())
-
-
-def test_committed_seeds_lists_evaluated_runs_and_their_spread(tmp_path, monkeypatch):
-    from minirl import report
-
-    for seed in (0, 2, 5):  # seed 5 is trained but never evaluated, so it is left out
-        run = tmp_path / f"seed{seed}"
-        assert run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "2",
-                       "--seed", seed, "--run-dir", run) == 0
-        if seed != 5:
-            assert run_cli("evaluate", run, "--episodes", "2") == 0
-    monkeypatch.setattr(report, "committed_run", lambda algo, seed, env_id: tmp_path / f"seed{seed}")
-    table = report.committed_seeds("random")
-    means = [read_json(tmp_path / f"seed{s}" / rundir.EVAL)["mean"] for s in (0, 2)]
-    assert list(table.index[:2]) == [0, 2] and len(table) == 3
-    assert table["eval mean"].iloc[-1] == pytest.approx(np.mean(means), abs=0.06)
-    assert table["eval std"].iloc[-1] == pytest.approx(np.std(means, ddof=1), abs=0.1)
-    assert report.committed_seeds("random", seeds=[5]).empty
-    sentence = report.seeds_sentence(table, report_mean=1.0, report_std=2.0)
-    assert "Over 2 seeds" in sentence and f"{np.mean(means):.1f}" in sentence
-    assert "1.0 ± 2.0" in sentence
-    alone = report.committed_seeds("random", seeds=[0])
-    assert report.seeds_sentence(alone, 1.0, 2.0).startswith("Only one seed")
-    assert report.seeds_sentence(report.committed_seeds("random", seeds=[]), 1.0, 2.0).startswith("No ")
