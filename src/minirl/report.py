@@ -120,6 +120,13 @@ def glue_value(name: str, value) -> None:
     glue(name, value if keep else float(value), display=False)
 
 
+def scientific(x: float) -> str:
+    """`x` for the text as a power of ten: 8.1e+25 -> "8.1 × 10²⁵", and 1e+24 -> "10²⁴"."""
+    mantissa, exponent = f"{float(x):.1e}".split("e")
+    power = "10" + str(int(exponent)).translate(str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻"))
+    return power if mantissa == "1.0" else f"{mantissa} × {power}"
+
+
 def moving_average(values, window: int = 50) -> np.ndarray:
     """Mean of the last `window` values at each point (fewer at the start), as in the report's plots."""
     return pd.Series(values).rolling(window, min_periods=1).mean().to_numpy()
@@ -135,6 +142,11 @@ def first_full_window(metrics: pd.DataFrame, level: float, window: int = 50) -> 
     full = metrics["return"].rolling(window, min_periods=window).mean()
     hits = np.flatnonzero(full.to_numpy() >= level)
     return None if len(hits) == 0 else metrics.iloc[hits[0]]
+
+
+def load_metrics(path: Path) -> pd.DataFrame:
+    """The metrics.csv of the run in `path`: one row per training episode."""
+    return pd.read_csv(Path(path) / "metrics.csv")
 
 
 def plot_learning_curve(ax, metrics: pd.DataFrame, label: str, window: int = 50, color=None,
@@ -721,3 +733,38 @@ def improvement_table(rows: list[AlgorithmRuns], reps: int = stats.INTERVAL_REPS
         table.append({"X": x.name, "Y": y.name, "agents (X, Y)": f"{len(x.evaluated)}, {len(y.evaluated)}",
                       "P(X > Y)": p, "95% CI low": low, "95% CI high": high})
     return pd.DataFrame(table)
+
+
+@dataclass
+class AgentsSection:
+    """What `show_agents` showed, for the chapter's text: the runs, the random baseline, a summary."""
+
+    runs: AlgorithmRuns
+    random_level: float
+    random_label: str
+    summary: str
+
+
+AGENT_TABLE_FORMATS = {"eval mean": "{:.1f}", "eval std (episodes)": "{:.1f}", "best MA 50": "{:.1f}",
+                       "last 50 training episodes": "{:.1f}", "beats random from episode": "{:.0f}",
+                       "env steps": "{:,.0f}", "train minutes": "{:.0f}"}
+
+
+def show_agents(algo: str, variant: str | None = None, env_id: str = DEFAULT_ENV_ID,
+                root: str | Path = "results", extra: str | None = None, extra_label: str | None = None,
+                log_extra: bool = False) -> AgentsSection:
+    """The section of an algorithm's chapter on its committed agents (chapters 3-6): the figure
+    of every agent's training curve and their mean (the report's Figures 4-7), the table of
+    agents, and a summary paragraph against the report, returned for the chapter's text."""
+    import matplotlib.pyplot as plt
+    from IPython.display import display
+
+    runs = AlgorithmRuns(algo, variant, env_id, root)
+    level, label = random_baseline(env_id, root)
+    figure = runs.plot(level, label, extra=extra, extra_label=extra_label, log_extra=log_extra)
+    if figure is not None:
+        plt.show()
+    table = runs.agents_table(level)
+    if len(table):
+        display(table.style.format(AGENT_TABLE_FORMATS, na_rep="–"))
+    return AgentsSection(runs, level, label, runs.summary(level, label))
