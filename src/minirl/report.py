@@ -270,9 +270,11 @@ class AlgorithmRuns:
     """
 
     def __init__(self, algo: str, variant: str | None = None, env_id: str = DEFAULT_ENV_ID,
-                 root: str | Path = "results"):
+                 root: str | Path = "results", folder: Path | None = None):
+        """The runs of `run_folder(algo, variant, env_id, root)`, or of `folder` if given (an
+        ablation's runs, say)."""
         self.algo, self.variant, self.env_id = algo, variant, env_id
-        self.folder = run_folder(algo, variant, env_id, root)
+        self.folder = Path(folder) if folder is not None else run_folder(algo, variant, env_id, root)
         self.agents = load_agents(self.folder)
         self.evaluated = [a for a in self.agents if a.evaluation is not None and a.finished]
 
