@@ -63,13 +63,15 @@ def test_run_directory_contents(tmp_path, capsys):
 
 
 def test_random_baseline_matches_the_report():
-    """The report's random agent: -100.3 over 100 episodes; ours must land in [-110, -90]."""
+    """Uniform actions over 100 episodes land within 10 of the report's random row."""
+    from minirl.report import REPORT_TABLE_1
+
     env = make_env("BipedalWalker-v3")
     low, high = env.action_space.low, env.action_space.high
     env.close()
     policy = lambda obs: (low + (high - low) * torch.rand(4).numpy()).astype(np.float32)  # noqa: E731
     result = evaluate(policy, "BipedalWalker-v3", episodes=100, seed=1000, progress=False)
-    assert -110 <= result["mean"] <= -90, result["mean"]
+    assert abs(result["mean"] - REPORT_TABLE_1["random"][0]) <= 10, result["mean"]
 
 
 def test_state_round_trip_keeps_structure(tmp_path):

@@ -1,8 +1,9 @@
 """The random baseline: uniform actions in the action space's bounds.
 
 It goes through the same `TrainingRun` as every learning agent (run directory, metrics,
-checkpoints, resume), so it is also the quickest way to see that machinery work. The report's
-random agent scores -100.3 over 100 evaluation episodes: the walker flails and falls.
+checkpoints, resume), so it is also the quickest way to see that machinery work. On the walker
+it flails and mostly falls; its row of the report's Table 1 (minirl.report.REPORT_TABLE_1) is
+the floor every learning agent has to beat.
 """
 
 from dataclasses import dataclass
