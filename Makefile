@@ -37,7 +37,10 @@ chapters: $(STAMP)
 	$(BIN)/python tests/prepare_chapters.py $(CHAPTER_TESTS)
 	$(BIN)/python -m pytest --nbval-lax --nbval-cell-timeout=900 -p no:cacheprovider $(CHAPTER_TESTS)
 
+# Chapters that read results/ are cached by their source; forget_stale_results.py drops them
+# from the cache when the committed runs have changed since they ran.
 book: $(STAMP)
+	$(BIN)/python book/forget_stale_results.py
 	$(BIN)/jupyter-book build book --warningiserror --keep-going --quiet
 
 # The results part alone (the front page and the results chapter), executed afresh from results/

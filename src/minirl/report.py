@@ -149,6 +149,12 @@ def load_metrics(path: Path) -> pd.DataFrame:
     return pd.read_csv(Path(path) / "metrics.csv")
 
 
+def load_eval(path: Path) -> dict | None:
+    """The eval.json of the run in `path`, or None when it has not been evaluated."""
+    file = Path(path) / "eval.json"
+    return json.loads(file.read_text()) if file.exists() else None
+
+
 def plot_learning_curve(ax, metrics: pd.DataFrame, label: str, window: int = 50, color=None,
                         solved: float | None = None):
     """Raw episode returns (faint) and their `window`-episode moving average, against episodes."""
@@ -446,8 +452,8 @@ class AlgorithmRuns:
                             f"solved threshold of {solved:g}.")
         else:
             text.append(f"{_count(above_peak, n)} evaluate{'s' if above_peak == 1 else ''} above "
-                        "the best moving average of their own training curve; the report found "
-                        "that for every one of its agents.")
+                        f"the best moving average of {'its' if above_peak == 1 else 'their'} own "
+                        "training curve; the report found that for every one of its agents.")
             if solved is not None:
                 reached = int((means >= solved).sum())
                 text.append(f"{_count(reached, n)} reach{'es' if reached == 1 else ''} the solved "
