@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHAPTER_TESTS := build/chapter-tests
 
-.PHONY: help venv test unit chapters book check-book videos lint bench clean sweep check-results
+.PHONY: help venv test unit chapters book results check-book videos lint bench clean sweep check-results
 
 # make sweep ALGOS="sac td3" SEEDS="0 1 2 3 4" [VARIANT=name] [SWEEP_ARGS="--episodes 500"]
 ALGOS ?= random ddpg td3 sac ppo
@@ -19,6 +19,7 @@ space := $(empty) $(empty)
 
 help:
 	@echo "make book    build the course into book/_build/html (runs the chapters, cached)"
+	@echo "make results rebuild the results part alone from results/ into $(RESULTS_BOOK)/_build/html"
 	@echo "make check-book  open every built page in headless Chromium: math typeset, media load, no errors, offline"
 	@echo "make videos  render the committed agents' videos into results/videos/ (commit them)"
 	@echo "make test    unit tests, then every chapter run by nbval with fast parameters"
@@ -51,7 +52,10 @@ chapters: $(STAMP)
 
 # book/build.py runs jupyter-book with warnings as errors, printing one line per chapter (its
 # whole output goes to build/book.log, and is printed when the build fails).
+# Chapters that read results/ are cached by their source; forget_stale_results.py drops them
+# from the cache when the committed runs have changed since they ran.
 book: $(STAMP)
+	$(BIN)/python book/forget_stale_results.py
 	$(BIN)/python book/build.py book
 
 # Needs `make book` first; installs Debian's Chromium when it is missing. Screenshots of every
@@ -63,6 +67,23 @@ check-book: $(STAMP)
 # JSON sidecars (weights' sha256, command, provenance); the chapters refuse outdated ones.
 videos: $(STAMP)
 	$(BIN)/python -m minirl.video
+
+# The results part alone (the front page and the results chapter), executed afresh from results/
+# without running any other chapter, so it takes seconds, not the whole book's time. Its links to
+# other chapters are left unresolved there (plain text); `make book` builds the book with them.
+# (`make book` re-executes the results chapter on every build too: its mystnb execution_mode is
+# "force", since the runs it reads can change while its source does not.)
+RESULTS_BOOK := build/results-book
+results: $(STAMP)
+	mkdir -p $(RESULTS_BOOK)
+	printf 'format: jb-book\nroot: index\nchapters:\n  - file: chapters/07_results\n' > $(RESULTS_BOOK)/_toc.yml
+	$(BIN)/python -c "import yaml; c = yaml.safe_load(open('book/_config.yml')); \
+	  s = c['sphinx']['config']; s['suppress_warnings'] = s.get('suppress_warnings', []) + ['ref.doc', 'ref.ref', 'myst.xref_missing']; \
+	  yaml.safe_dump(c, open('$(RESULTS_BOOK)/_config.yml', 'w'), allow_unicode=True)"
+	$(BIN)/jupyter-book build book --toc $(CURDIR)/$(RESULTS_BOOK)/_toc.yml \
+	  --config $(CURDIR)/$(RESULTS_BOOK)/_config.yml --path-output $(CURDIR)/$(RESULTS_BOOK) \
+	  --warningiserror --keep-going --quiet
+	@echo "results part: $(RESULTS_BOOK)/_build/html/chapters/07_results.html"
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks chapters

@@ -44,7 +44,7 @@ MAX_SHOWN = 12  # problems listed per page (a page without MathJax has one per e
 SECTION_SHOTS = [
     ("chapters/05_sac.html", "key-equations", "05_sac-key-equations"),
     *((f"chapters/{chapter}.html", None, f"{chapter}-video")  # None: the first video on the page
-      for chapter in ("03_ddpg", "04_td3", "05_sac", "06_ppo", "08_results")),
+      for chapter in ("03_ddpg", "04_td3", "05_sac", "06_ppo", "07_results")),
 ]
 
 # What the page reports once MathJax has typeset it and its media have loaded (or failed).

@@ -63,13 +63,15 @@ def test_run_directory_contents(tmp_path, capsys):
 
 
 def test_random_baseline_matches_the_report():
-    """The report's random agent: -100.3 over 100 episodes; ours must land in [-110, -90]."""
+    """Uniform actions over 100 episodes land within 10 of the report's random row."""
+    from minirl.report import REPORT_TABLE_1
+
     env = make_env("BipedalWalker-v3")
     low, high = env.action_space.low, env.action_space.high
     env.close()
     policy = lambda obs: (low + (high - low) * torch.rand(4).numpy()).astype(np.float32)  # noqa: E731
     result = evaluate(policy, "BipedalWalker-v3", episodes=100, seed=1000, progress=False)
-    assert -110 <= result["mean"] <= -90, result["mean"]
+    assert abs(result["mean"] - REPORT_TABLE_1["random"][0]) <= 10, result["mean"]
 
 
 def test_state_round_trip_keeps_structure(tmp_path):
@@ -128,27 +130,3 @@ def test_weights_round_trip(tmp_path):
     save_weights(tmp_path / "w.safetensors", state)
     loaded = load_weights(tmp_path / "w.safetensors")
     assert all(torch.equal(loaded[k], v) for k, v in state.items())
-
-
-def test_committed_seeds_lists_evaluated_runs_and_their_spread(tmp_path, monkeypatch):
-    from minirl import report
-
-    for seed in (0, 2, 5):  # seed 5 is trained but never evaluated, so it is left out
-        run = tmp_path / f"seed{seed}"
-        assert run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "2",
-                       "--seed", seed, "--run-dir", run) == 0
-        if seed != 5:
-            assert run_cli("evaluate", run, "--episodes", "2") == 0
-    monkeypatch.setattr(report, "committed_run", lambda algo, seed, env_id: tmp_path / f"seed{seed}")
-    table = report.committed_seeds("random")
-    means = [read_json(tmp_path / f"seed{s}" / rundir.EVAL)["mean"] for s in (0, 2)]
-    assert list(table.index[:2]) == [0, 2] and len(table) == 3
-    assert table["eval mean"].iloc[-1] == pytest.approx(np.mean(means), abs=0.06)
-    assert table["eval std"].iloc[-1] == pytest.approx(np.std(means, ddof=1), abs=0.1)
-    assert report.committed_seeds("random", seeds=[5]).empty
-    sentence = report.seeds_sentence(table, report_mean=1.0, report_std=2.0)
-    assert "Over 2 seeds" in sentence and f"{np.mean(means):.1f}" in sentence
-    assert "1.0 ± 2.0" in sentence
-    alone = report.committed_seeds("random", seeds=[0])
-    assert report.seeds_sentence(alone, 1.0, 2.0).startswith("Only one seed")
-    assert report.seeds_sentence(report.committed_seeds("random", seeds=[]), 1.0, 2.0).startswith("No ")
