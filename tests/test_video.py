@@ -5,7 +5,7 @@ import json
 import pytest
 
 from minirl import video
-from minirl.report import committed_run, load_eval
+from minirl.report import load_eval, run_folder
 
 MP4_SIGNATURE = b"ftyp"  # bytes 4-8 of every MP4 file
 
@@ -20,11 +20,11 @@ def rendered(tmp_path_factory):
 
 def test_a_video_replays_evaluation_episode_0_of_its_committed_run(rendered):
     sidecar = json.loads((rendered / "ddpg.json").read_text())
-    evaluation = load_eval(committed_run("ddpg"))
+    evaluation = load_eval(run_folder("ddpg") / "seed0")
     assert sidecar["outcome"] == "fell" and sidecar["length"] < 60
     assert sidecar["length"] == evaluation["lengths"][0]
     assert sidecar["return"] == pytest.approx(evaluation["returns"][0], abs=1e-6)
-    assert sidecar["weights_sha256"] == video.sha256(committed_run("ddpg") / "policy.safetensors")
+    assert sidecar["weights_sha256"] == video.sha256((run_folder("ddpg") / "seed0") / "policy.safetensors")
     assert sidecar["command"] == video.COMMAND and sidecar["provenance"]["git_commit"]
     for name in ("random", "ddpg", "side_by_side"):
         assert (rendered / f"{name}.mp4").read_bytes()[4:8] == MP4_SIGNATURE
