@@ -172,6 +172,7 @@ def flip_a_bit(path: Path) -> None:
 
 
 def refused(capsys, *args, message):
+    capsys.readouterr()  # what the set-up printed is not part of the answer
     assert run_cli(*args) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("minirl: error:") and len(err.splitlines()) == 1, err
@@ -351,7 +352,11 @@ def test_a_full_disk_during_a_checkpoint_keeps_the_last_one(finished, capsys, mo
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(checkpoint, "save_file", full_disk)
-    refused(capsys, *train_cmd("td3", finished, 6)[3:], "--resume", "--checkpoint-every", "1",
-            message="No space left on device")
+    capsys.readouterr()
+    assert run_cli(*train_cmd("td3", finished, 6)[3:], "--resume", "--checkpoint-every", "1") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    # The run resumed (its first line says so), then failed at its first checkpoint.
+    assert err[-1].startswith("minirl: error:") and "No space left on device" in err[-1], err
+    assert "Traceback" not in "\n".join(err)
     assert (finished / rundir.CHECKPOINT).read_bytes() == before
     assert not list(finished.glob(".*.tmp"))

@@ -197,6 +197,8 @@ class TrainingRun:
             if self.resume:
                 record = self._resume()
                 rows = self.dir.metrics_rows(keep_episodes=self.episode)
+                log.info("resuming %s at episode %d, step %d", self.dir.path, self.episode,
+                         self.env_steps)
             else:
                 record = {"algo": self.algo, "config": dataclasses.asdict(self.config),
                           "provenance": provenance()}
@@ -254,8 +256,6 @@ class TrainingRun:
             hint = (f"; the previous checkpoint is intact: `mv {previous} {checkpoint}` "
                     "and --resume again to continue from it") if previous.exists() else ""
             raise UserError(f"{exc}{hint}") from None
-        log.info("resuming %s at episode %d, step %d", self.dir.path, self.episode,
-                 self.env_steps)
         record = self.dir.read_config(allow_module_env=":" in self.config.env_id)
         record["config"].update({k: v for k, v in dataclasses.asdict(self.config).items()
                                  if k in RESUMABLE_FIELDS})
