@@ -11,7 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 from conftest import read_metrics
+from safetensors.torch import load_file
 
 from minirl.sweep import parse_seeds, progress_of
 
@@ -107,8 +109,9 @@ def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
                         *options, "--run-dir", str(reference)], check=True, capture_output=True)
         folder = results / "Pendulum-v1" / "td3" / f"seed{seed}"
         assert _without_wall(read_metrics(folder)) == _without_wall(read_metrics(reference))
-        assert (folder / "policy.safetensors").read_bytes() == \
-            (reference / "policy.safetensors").read_bytes()
+        # The tensors, not the bytes: safetensors writes its metadata in no fixed order.
+        ours, theirs = (load_file(str(f / "policy.safetensors")) for f in (folder, reference))
+        assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
 
 
 def _free_port() -> int:
