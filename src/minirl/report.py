@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from minirl import stats
+from minirl import rundir, stats
 from minirl.envs import DEFAULT_ENV_ID, SOLVED_RETURN
 
 # ---------------------------------------------------------------------------------------------
@@ -146,12 +146,12 @@ def first_full_window(metrics: pd.DataFrame, level: float, window: int = 50) -> 
 
 def load_metrics(path: Path) -> pd.DataFrame:
     """The metrics.csv of the run in `path`: one row per training episode."""
-    return pd.read_csv(Path(path) / "metrics.csv")
+    return pd.read_csv(Path(path) / rundir.METRICS)
 
 
 def load_eval(path: Path) -> dict | None:
     """The eval.json of the run in `path`, or None when it has not been evaluated."""
-    file = Path(path) / "eval.json"
+    file = Path(path) / rundir.EVAL
     return json.loads(file.read_text()) if file.exists() else None
 
 
@@ -234,15 +234,13 @@ class Agent:
 def load_agent(path: Path) -> Agent | None:
     """The run in `path`, or None when it holds no run (no metrics.csv or config.json)."""
     path = Path(path)
-    if not ((path / "metrics.csv").exists() and (path / "config.json").exists()):
+    if not ((path / rundir.METRICS).exists() and (path / rundir.CONFIG).exists()):
         return None
-    record = json.loads((path / "config.json").read_text())
-    eval_file = path / "eval.json"
+    record = json.loads((path / rundir.CONFIG).read_text())
     return Agent(path=path, algo=record["algo"], seed=int(record["config"]["seed"]),
                  config=record["config"], provenance=record.get("provenance", {}),
-                 metrics=pd.read_csv(path / "metrics.csv"),
-                 evaluation=json.loads(eval_file.read_text()) if eval_file.exists() else None,
-                 finished=(path / "policy.safetensors").exists())
+                 metrics=load_metrics(path), evaluation=load_eval(path),
+                 finished=(path / rundir.WEIGHTS).exists())
 
 
 def load_agents(folder: Path) -> list[Agent]:
@@ -255,7 +253,9 @@ def load_agents(folder: Path) -> list[Agent]:
 def join_names(names) -> str:
     """"A", "A and B", "A, B and C"."""
     names = list(names)
-    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+    if len(names) <= 1:
+        return "".join(names)
+    return ", ".join(names[:-1]) + " and " + names[-1]
 
 
 def seeds_label(seeds) -> str:
@@ -421,7 +421,7 @@ class AlgorithmRuns:
                 f"{' or '.join(map(str, sorted(episodes)))} episodes and evaluated over "
                 f"{' or '.join(map(str, sorted(eval_episodes)))} deterministic episodes each."]
         if n < REPORT_AGENTS:
-            text.append(f"The report's row rests on {REPORT_AGENTS}, so ours is less certain.")
+            text.append(f"The report's row rests on {REPORT_AGENTS} agents, so ours is less certain.")
         if n == 1:
             text.append(f"It evaluates at {means[0]:.1f}.")
         else:
@@ -442,22 +442,22 @@ class AlgorithmRuns:
         text.append(self._curve_sentences(random_level, random_label, window))
         above_peak = sum(a.eval_mean > moving_average(a.metrics["return"], window).max()
                          for a in self.evaluated)
+        peak = self.ma_curves(window).mean(axis=0).max()
+        text.append("The report says that for all its trained agents the average evaluated return "
+                    f"exceeds the training peak (its Section 5). Here the mean evaluation, "
+                    f"{means.mean():.1f}, lies {'above' if means.mean() > peak else 'below'} the "
+                    f"peak of the mean moving average, {peak:.1f}"
+                    + (f", and {_count(above_peak, n).lower() if above_peak in (0, n) else _count(above_peak, n)} "
+                       f"evaluate{'s' if above_peak == 1 else ''} above the peak of "
+                       f"{'its' if above_peak == 1 else 'their'} own curve." if n > 1 else "."))
         solved = SOLVED_RETURN.get(self.env_id)
-        if n == 1:
-            text.append(f"It evaluates {'above' if above_peak else 'below'} the best moving average "
-                        "of its own training curve; the report found every one of its agents "
-                        "evaluating above theirs.")
-            if solved is not None:
-                text.append(f"It {'reaches' if means[0] >= solved else 'does not reach'} the "
-                            f"solved threshold of {solved:g}.")
-        else:
-            text.append(f"{_count(above_peak, n)} evaluate{'s' if above_peak == 1 else ''} above "
-                        f"the best moving average of {'its' if above_peak == 1 else 'their'} own "
-                        "training curve; the report found that for every one of its agents.")
-            if solved is not None:
-                reached = int((means >= solved).sum())
-                text.append(f"{_count(reached, n)} reach{'es' if reached == 1 else ''} the solved "
-                            f"threshold of {solved:g} in evaluation.")
+        if solved is not None and n == 1:
+            text.append(f"It {'reaches' if means[0] >= solved else 'does not reach'} the "
+                        f"solved threshold of {solved:g}.")
+        elif solved is not None:
+            reached = int((means >= solved).sum())
+            text.append(f"{_count(reached, n)} reach{'es' if reached == 1 else ''} the solved "
+                        f"threshold of {solved:g} in evaluation.")
         return " ".join(text)
 
     def _curve_sentences(self, random_level: float, random_label: str, window: int) -> str:
