@@ -139,7 +139,7 @@ def test_a_sweep_joins_a_ray_cluster_by_address(tmp_path):
                 time.sleep(0.5)
         time.sleep(3)  # the head's raylet comes up after its GCS port
         result = sweep(tmp_path, "td3", "--seeds", "0", "--episodes", "2", *TINY_OFF_POLICY,
-                       "--address", f"127.0.0.1:{port}")
+                       "--address", f"127.0.0.1:{port}", timeout=300)
         assert (tmp_path / "Pendulum-v1" / "td3" / "seed0" / "run.ipynb").is_file()
         assert "td3 seed0" in result.stdout
     finally:

@@ -289,9 +289,12 @@ class RunFailed(Exception):
 def start_ray(address: str | None, parallel: int | None):
     """Join the cluster at `address`, or start a private one on 127.0.0.1 with `parallel` CPUs."""
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage reports to anyone
-    if address is None:
+    host = (address or "").rpartition(":")[0]
+    if address is None or host in ("127.0.0.1", "localhost"):
         # Ray binds its servers to the loopback interface only when it believes that it is not
-        # part of a cluster; this switch (read when ray is imported) says so on Linux too.
+        # part of a cluster; this switch (read when ray is imported) says so on Linux too. A
+        # cluster joined on the loopback address needs it as well, or this driver would announce
+        # itself on the machine's outside address, where that cluster does not listen.
         os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
         # Ray runs its workers at niceness 15 by default, below every other job of the machine;
         # a training run is the machine's main job here.
