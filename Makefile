@@ -79,6 +79,7 @@ results: $(STAMP)
 	printf 'format: jb-book\nroot: index\nchapters:\n  - file: chapters/07_results\n' > $(RESULTS_BOOK)/_toc.yml
 	$(BIN)/python -c "import yaml; c = yaml.safe_load(open('book/_config.yml')); \
 	  s = c['sphinx']['config']; s['suppress_warnings'] = s.get('suppress_warnings', []) + ['ref.doc', 'ref.ref', 'myst.xref_missing']; \
+	  c['sphinx']['local_extensions'] = {k: '$(CURDIR)/book/' + v for k, v in c['sphinx'].get('local_extensions', {}).items()}; \
 	  yaml.safe_dump(c, open('$(RESULTS_BOOK)/_config.yml', 'w'), allow_unicode=True)"
 	$(BIN)/jupyter-book build book --toc $(CURDIR)/$(RESULTS_BOOK)/_toc.yml \
 	  --config $(CURDIR)/$(RESULTS_BOOK)/_config.yml --path-output $(CURDIR)/$(RESULTS_BOOK) \
