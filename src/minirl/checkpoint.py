@@ -88,11 +88,13 @@ def fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write, previous: Path | None = None) -> None:
     """Call `write(tmp_path)`, fsync the result, then rename it over `path`.
 
-    If writing fails (a full or read-only disk), the half-written file is removed and `path` is
-    left as it was; the OSError goes to the caller.
+    With `previous`, the file being replaced is kept there, and `path` is present at every
+    instant: the old file is hard-linked to `previous` (it never leaves `path`) before the new
+    one is renamed over it. If writing fails (a full or read-only disk), the half-written file
+    is removed and `path` is left as it was; the OSError goes to the caller.
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -100,27 +102,8 @@ def atomic_write(path: Path, write) -> None:
         write(tmp)
         with open(tmp, "rb+") as handle:
             os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    fsync_dir(path.parent)
-
-
-def rotate_in(path: Path, previous: Path, write) -> None:
-    """Write a new `path` and keep the old one as `previous`, with `path` present at every instant.
-
-    The new file is written and synced beside `path`; the old one is hard-linked to `previous`
-    (so it never leaves `path`); then the new file is renamed over `path`.
-    """
-    path, previous = Path(path), Path(previous)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as handle:
-            os.fsync(handle.fileno())
-        if path.exists():
-            link = previous.with_name(f".{previous.name}.tmp")
+        if previous is not None and path.exists():
+            link = Path(previous).with_name(f".{Path(previous).name}.tmp")
             link.unlink(missing_ok=True)
             os.link(path, link)
             os.replace(link, previous)
@@ -136,20 +119,14 @@ def save_state(path: Path, tree, identity: dict[str, str] | None = None,
     """Save a nested structure of tensors and JSON values to `path` (safetensors, atomic).
 
     `identity` (algorithm, seed, config digest) is stored beside the checksum and checked on load;
-    with `previous`, the file being replaced is kept there (see `rotate_in`).
+    with `previous`, the file being replaced is kept there (see `atomic_write`).
     """
     tensors: dict[str, torch.Tensor] = {}
     skeleton = _flatten(tree, tensors)
     metadata = {_TREE_KEY: json.dumps(skeleton), _SHA_KEY: tensors_digest(tensors),
                 **{f"minirl.{k}": str(v) for k, v in (identity or {}).items()}}
 
-    def write(tmp):
-        save_file(tensors, str(tmp), metadata=metadata)
-
-    if previous is None:
-        atomic_write(path, write)
-    else:
-        rotate_in(path, previous, write)
+    atomic_write(path, lambda tmp: save_file(tensors, str(tmp), metadata=metadata), previous)
 
 
 def load_state(path: Path, identity: dict[str, str] | None = None):

@@ -12,7 +12,6 @@ Bad input (an unknown algorithm, option or value, a wrong environment, a corrupt
 line, ``minirl: error: ...``, and exits with status 2 before anything is written.
 """
 
-import argparse
 import dataclasses
 import json
 import logging
@@ -29,21 +28,14 @@ from minirl.config import (
     preset_values,
     presets,
 )
-from minirl.errors import Diverged, UserError
+from minirl.errors import ArgumentParser, Diverged, UserError
 
 # Short spellings of common fields: `--env` for `--env-id`.
 ALIASES = {"env_id": ["--env"]}
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but its errors are one line and raise `UserError` (exit 2 through main)."""
-
-    def error(self, message):
-        raise UserError(message)
-
-
-def _train_parser(algo: str, config_cls) -> argparse.ArgumentParser:
-    parser = _Parser(prog=f"minirl train {algo}",
+def _train_parser(algo: str, config_cls) -> ArgumentParser:
+    parser = ArgumentParser(prog=f"minirl train {algo}",
                      description=(config_cls.__doc__ or "").strip().splitlines()[0])
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in the run directory from its last checkpoint")
@@ -113,7 +105,7 @@ def _resumed_values(algo: str, config_cls, given: dict) -> dict:
 def evaluate_command(argv: list[str]) -> int:
     from minirl.evaluation import evaluate_run
 
-    parser = _Parser(prog="minirl evaluate",
+    parser = ArgumentParser(prog="minirl evaluate",
                      description="Evaluate a run's policy deterministically; writes eval.json.")
     parser.add_argument("run_dir", help="a run directory written by minirl train")
     parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes (default 100)")

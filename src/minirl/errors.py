@@ -1,5 +1,7 @@
 """The one exception type that the command line turns into a single line and exit code 2."""
 
+import argparse
+
 
 class UserError(Exception):
     """Bad input from the user: an unknown algorithm, a bad value, a corrupt file.
@@ -26,3 +28,10 @@ class Diverged(Exception):
 
 class Interrupted(Exception):
     """Ctrl-C (SIGINT) arrived; raised at the next safe point between two environment steps."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, but a bad option raises `UserError`: one line and exit code 2, as everywhere."""
+
+    def error(self, message):
+        raise UserError(message)

@@ -72,7 +72,9 @@ class ReplayBuffer:
                      rows[:, -1])
 
     def state_dict(self) -> dict:
-        return {"rows": self._storage[:self.size].cpu().clone(), "size": self.size, "next": self._next}
+        """The filled rows (a view on the CPU, as a module's state_dict holds its own tensors:
+        whoever keeps it past the next `add` copies it, as TrainingRun's snapshots do)."""
+        return {"rows": self._storage[:self.size].cpu(), "size": self.size, "next": self._next}
 
     def load_state_dict(self, state: dict) -> None:
         rows, size, next_row = state["rows"], int(state["size"]), int(state["next"])

@@ -10,30 +10,27 @@ time: episode, env_steps, return, length (and the agent's extra columns). Exit s
 run reproduces, 1 when one does not.
 """
 
-import argparse
-import csv
 import io
 import shutil
 import sys
 from pathlib import Path
 
 from minirl import algorithms, rundir
-from minirl.errors import UserError
+from minirl.errors import ArgumentParser, UserError
 from minirl.sweep import LOCATION_FIELDS, RunSpec, run_key, run_sweep
 
 ENV_ID = "BipedalWalker-v3"
 SCRATCH = Path("build") / "check-results"
 
 
-def _rows(path: Path, n: int) -> list[dict]:
-    with open(path, newline="") as handle:
-        rows = list(csv.DictReader(handle))[:n]
+def _rows(folder: Path, n: int) -> list[dict]:
+    rows = rundir.RunDir(folder).read_metrics()[:n]
     return [{k: v for k, v in row.items() if k != "wall_seconds"} for row in rows]
 
 
 def compare(committed: Path, fresh: Path, n: int) -> str:
     """'reproduces' or where the two runs' first `n` metrics rows part."""
-    old, new = _rows(committed / rundir.METRICS, n), _rows(fresh / rundir.METRICS, n)
+    old, new = _rows(committed, n), _rows(fresh, n)
     if len(new) < n:
         return f"the new run stopped after {len(new)} episodes"
     for i, (a, b) in enumerate(zip(old, new, strict=False)):
@@ -63,11 +60,7 @@ def specs_for(results: Path, algos: list[str], seed: int, episodes: int) -> tupl
 
 
 def main(argv: list[str]) -> int:
-    class Parser(argparse.ArgumentParser):
-        def error(self, message):
-            raise UserError(message)
-
-    parser = Parser(prog="minirl check-results", description=__doc__.strip().splitlines()[0])
+    parser = ArgumentParser(prog="minirl check-results", description=__doc__.strip().splitlines()[0])
     parser.add_argument("algos", nargs="*", default=["random", "ddpg", "td3", "sac", "ppo"])
     parser.add_argument("--episodes", type=int, default=20, help="episodes compared (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="the committed seed rerun (default 0)")

@@ -39,7 +39,7 @@ from pathlib import Path
 
 from minirl import algorithms, rundir
 from minirl.config import config_from_dict, field_types, parse_value, preset_values
-from minirl.errors import UserError, first_line
+from minirl.errors import ArgumentParser, UserError, first_line
 
 RUN_NOTEBOOK = Path(__file__).with_name("run_notebook.md")
 NOTEBOOK = "run.ipynb"
@@ -465,11 +465,6 @@ def _print_summary(rows: list[dict], out) -> None:
 
 
 # --- the command line ---------------------------------------------------------------------------
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise UserError(message)
-
-
 def build_specs(algos: list[str], seeds: list[int], options: dict[str, str],
                 variant: str | None, eval_episodes: int,
                 stop_after: int | None = None, preset: str | None = None) -> list[RunSpec]:
@@ -501,8 +496,8 @@ def build_specs(algos: list[str], seeds: list[int], options: dict[str, str],
     return specs
 
 
-def _sweep_parser(algos: list[str]) -> argparse.ArgumentParser:
-    parser = _Parser(prog="minirl sweep", description="Train and evaluate every (algorithm, seed) "
+def _sweep_parser(algos: list[str]) -> ArgumentParser:
+    parser = ArgumentParser(prog="minirl sweep", description="Train and evaluate every (algorithm, seed) "
                      "run through the run notebook, on Ray.")
     parser.add_argument("--seeds", required=True, help="seeds, e.g. 0-4 or 0,3,7")
     parser.add_argument("--variant", help="put the runs in <algo>_<variant>/ beside the defaults")

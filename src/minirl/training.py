@@ -244,17 +244,14 @@ class TrainingRun:
         """Load the run's checkpoint (never start afresh in a directory that holds a run)."""
         checkpoint = self.dir.file(rundir.CHECKPOINT)
         previous = self.dir.file(rundir.PREVIOUS_CHECKPOINT)
+        hint = (f"; the previous checkpoint is intact: `mv {previous} {checkpoint}` and --resume "
+                "again to continue from it") if previous.exists() else ""
         if not checkpoint.exists():
-            found = " (only the previous checkpoint" + (
-                f", {previous.name}, is there: `mv {previous} {checkpoint}` and --resume again "
-                "to continue from it)") if previous.exists() else ""
-            raise UserError(f"{self.dir.path} holds a run but no checkpoint to resume from{found}")
+            raise UserError(f"{self.dir.path} holds a run but no checkpoint to resume from{hint}")
         try:
             state = load_state(checkpoint, identity=self.identity)
             self._load_checkpoint(state)
         except UserError as exc:
-            hint = (f"; the previous checkpoint is intact: `mv {previous} {checkpoint}` "
-                    "and --resume again to continue from it") if previous.exists() else ""
             raise UserError(f"{exc}{hint}") from None
         record = self.dir.read_config(allow_module_env=":" in self.config.env_id)
         record["config"].update({k: v for k, v in dataclasses.asdict(self.config).items()

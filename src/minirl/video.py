@@ -11,7 +11,6 @@ The frames come from ``render_mode="rgb_array"`` (no display needed) and are enc
 MP4 by the ffmpeg binary that the imageio-ffmpeg wheel ships, which every browser plays.
 """
 
-import argparse
 import base64
 import hashlib
 import html
@@ -27,7 +26,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from minirl import rundir
 from minirl.envs import DEFAULT_ENV_ID, make_env
-from minirl.errors import UserError, first_line
+from minirl.errors import ArgumentParser, UserError, first_line
 from minirl.evaluation import load_run_policy
 from minirl.provenance import provenance
 from minirl.report import display_path, load_eval, repo_root, run_folder
@@ -311,15 +310,8 @@ def show_side_by_side(folder: Path | None = None) -> Video:
     return Video(video_html(mp4, text, width=800))
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but its errors are one line (`minirl: error: ...`, exit 2), as in the CLI."""
-
-    def error(self, message):
-        raise UserError(message)
-
-
 def main(argv: list[str] | None = None) -> int:
-    parser = _Parser(prog="python -m minirl.video", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="python -m minirl.video", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None, help="folder (default: results/videos)")
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=AGENTS)
     parser.add_argument("--max-steps", type=int, default=None,
