@@ -19,6 +19,11 @@ def read_metrics(run_dir: Path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
+def without_wall(rows: list[dict]) -> list[dict]:
+    """Metrics rows without their wall time, the one column two identical runs may differ in."""
+    return [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]
+
+
 def wait_for_rows(run_dir: Path, rows: int, process, timeout: float = 120) -> None:
     """Wait until the run writing `run_dir` has `rows` metrics rows, or its process has ended."""
     deadline = time.monotonic() + timeout

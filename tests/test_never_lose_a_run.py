@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import TINY, read_metrics, run_cli, wait_for_rows
+from conftest import TINY, read_metrics, run_cli, wait_for_rows, without_wall
 from safetensors.torch import load_file, save_file
 
 from minirl import rundir
@@ -27,10 +27,6 @@ EPISODES = {"random": 60, "ddpg": 6, "td3": 6, "sac": 6, "ppo": 30}
 def train_cmd(algo, run_dir, episodes, *extra):
     return [*MINIRL, "train", algo, "--env", "Pendulum-v1", "--episodes", str(episodes),
             "--run-dir", str(run_dir), *TINY[algo], *extra]
-
-
-def without_wall(rows):
-    return [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]
 
 
 def same_run(a: Path, b: Path) -> None:
@@ -67,7 +63,12 @@ def test_sigkill_at_random_moments_then_resume_ends_identical(algo, references, 
         process = subprocess.Popen(cmd + (["--resume"] if started else []),
                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if kills < KILLS:
-            time.sleep(rng.uniform(1.0, 4.0))  # the interpreter and torch take ~1 s to start
+            # A random moment by the run's own progress, so that it lands mid-run on a fast
+            # machine too: after a random number of further episodes, a little way into the next.
+            done = len(read_metrics(run)) if (run / rundir.METRICS).exists() else 0
+            target = rng.randint(done + 1, done + max(1, (EPISODES[algo] - done) // 3))
+            wait_for_rows(run, target, process, timeout=300)
+            time.sleep(rng.uniform(0.0, 0.05))
             if process.poll() is None:
                 process.kill()
                 kills += 1

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 import torch
-from conftest import TINY, read_metrics, wait_for_rows
+from conftest import TINY, read_metrics, wait_for_rows, without_wall
 
 from minirl import rundir
 from minirl.checkpoint import load_weights
@@ -18,10 +18,6 @@ MINIRL = [sys.executable, "-m", "minirl.cli"]
 def _train_cmd(algo, run_dir, episodes, extra=()):
     return [*MINIRL, "train", algo, "--env", "Pendulum-v1", "--episodes", str(episodes),
             "--checkpoint-every", "2", "--run-dir", str(run_dir), *TINY[algo], *extra]
-
-
-def _without_wall(rows):
-    return [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3", "sac", "ppo"])
@@ -41,7 +37,7 @@ def test_sigkilled_run_resumes_exactly(algo, tmp_path):
 
     rows = read_metrics(killed)
     assert [int(r["episode"]) for r in rows] == list(range(1, episodes + 1)), "gap or duplicate"
-    assert _without_wall(rows) == _without_wall(read_metrics(reference))
+    assert without_wall(rows) == without_wall(read_metrics(reference))
     final = load_weights(killed / rundir.WEIGHTS)
     expected = load_weights(reference / rundir.WEIGHTS)
     assert all(torch.equal(final[k], expected[k]) for k in expected)
@@ -51,7 +47,7 @@ def test_sigkilled_run_resumes_exactly(algo, tmp_path):
 def test_same_seed_same_metrics(algo, tmp_path):
     for name in ("a", "b"):
         subprocess.run(_train_cmd(algo, tmp_path / name, 2), check=True, capture_output=True)
-    assert _without_wall(read_metrics(tmp_path / "a")) == _without_wall(read_metrics(tmp_path / "b"))
+    assert without_wall(read_metrics(tmp_path / "a")) == without_wall(read_metrics(tmp_path / "b"))
 
 
 def test_ctrl_c_checkpoints_and_exits_130(tmp_path):

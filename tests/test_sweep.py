@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import read_metrics
+from conftest import read_metrics, without_wall
 from safetensors.torch import load_file
 
 from minirl.sweep import parse_seeds, progress_of
@@ -28,10 +28,6 @@ def sweep(results, *args, check=True, **kwargs):
     if check:
         assert result.returncode == 0, result.stdout + result.stderr
     return result
-
-
-def _without_wall(rows):
-    return [{k: v for k, v in r.items() if k != "wall_seconds"} for r in rows]
 
 
 def _snapshot(folder: Path) -> dict:
@@ -84,7 +80,8 @@ def test_a_finished_run_with_another_config_is_refused_unless_a_variant_is_named
 
 
 def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
-    episodes, options = 12, ["--checkpoint-every", "1", *TINY_OFF_POLICY]
+    # Long enough to outlast several of the tasks' 5 s syncs to the driver on a fast machine.
+    episodes, options = 60, ["--checkpoint-every", "1", *TINY_OFF_POLICY]
     results = tmp_path / "results"
     cmd = [*MINIRL, "sweep", "td3", "--seeds", "0-1", "--episodes", str(episodes), *options,
            "--results", str(results), "--eval-episodes", "2"]
@@ -108,7 +105,7 @@ def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
         subprocess.run([*MINIRL, "train", "td3", "--seed", str(seed), "--episodes", str(episodes),
                         *options, "--run-dir", str(reference)], check=True, capture_output=True)
         folder = results / "Pendulum-v1" / "td3" / f"seed{seed}"
-        assert _without_wall(read_metrics(folder)) == _without_wall(read_metrics(reference))
+        assert without_wall(read_metrics(folder)) == without_wall(read_metrics(reference))
         # The tensors, not the bytes: safetensors writes its metadata in no fixed order.
         ours, theirs = (load_file(str(f / "policy.safetensors")) for f in (folder, reference))
         assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
