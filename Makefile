@@ -41,7 +41,7 @@ $(STAMP): environment.txt pyproject.toml
 test: unit chapters
 
 unit: $(STAMP)
-	$(BIN)/python -m pytest tests
+	$(BIN)/python -m pytest --durations=12 tests
 
 # Each chapter is converted from MyST markdown to .ipynb with its fast parameters injected
 # (tests/chapter_parameters/<chapter>.json), then executed by nbval: a cell that raises fails the target.

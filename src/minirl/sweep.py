@@ -30,6 +30,7 @@ import logging
 import os
 import re
 import shlex
+import shutil
 import socket
 import sys
 import tempfile
@@ -213,6 +214,7 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
     import jupytext
     import nbformat
     import papermill
+    from jupyter_client.manager import AsyncKernelManager
 
     ray = _ray()
     work = Path(tempfile.mkdtemp(prefix="minirl-sweep-"))
@@ -269,16 +271,24 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
                                        "notebook_only": show_only})
     if not show_only:
         watcher.start()
+    # The kernel talks to this worker over Unix sockets in the run's own folder, not TCP ports:
+    # two kernels starting at once on one machine can both pick the same free port, and one of
+    # them then dies before its first reply ("Kernel died before replying to kernel_info").
+    kernel = AsyncKernelManager(kernel_name="python3", transport="ipc", ip=str(work / "kernel"))
     try:
         # start_timeout: on a machine busy with other runs a kernel can take minutes to start.
         papermill.execute_notebook(str(source), str(folder / NOTEBOOK), parameters=parameters,
                                    cwd=str(work), kernel_name="python3", progress_bar=False,
-                                   log_output=False, start_timeout=600)
+                                   log_output=False, start_timeout=600, km=kernel)
+        return read_files(folder, (NOTEBOOK,) if show_only else RUN_FILES)
     except papermill.PapermillExecutionError as exc:
         raise RunFailed(f"{spec.name}: {exc.ename}: {first_line(Exception(exc.evalue))}") from None
     finally:
         stop.set()
-    return read_files(folder, (NOTEBOOK,) if show_only else RUN_FILES)
+        if watcher.is_alive():
+            watcher.join()
+        # Everything worth keeping is in the store (checkpoints) or returned (the final files).
+        shutil.rmtree(work, ignore_errors=True)
 
 
 class RunFailed(Exception):
