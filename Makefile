@@ -6,15 +6,28 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHAPTER_TESTS := build/chapter-tests
 
-.PHONY: help venv test unit chapters book results lint bench clean
+.PHONY: help venv test unit chapters book results check-book videos lint bench clean sweep check-results
+
+# make sweep ALGOS="sac td3" SEEDS="0 1 2 3 4" [VARIANT=name] [SWEEP_ARGS="--episodes 500"]
+ALGOS ?= random ddpg td3 sac ppo
+SEEDS ?= 0-4
+VARIANT ?=
+SWEEP_ARGS ?=
+comma := ,
+empty :=
+space := $(empty) $(empty)
 
 help:
 	@echo "make book    build the course into book/_build/html (runs the chapters, cached)"
 	@echo "make results rebuild the results part alone from results/ into $(RESULTS_BOOK)/_build/html"
+	@echo "make check-book  open every built page in headless Chromium: math typeset, media load, no errors, offline"
+	@echo "make videos  render the committed agents' videos into results/videos/ (commit them)"
 	@echo "make test    unit tests, then every chapter run by nbval with fast parameters"
 	@echo "make lint    ruff over the package, tests and chapters"
 	@echo "make bench   throughput of minirl against Stable-Baselines3 (installs SB3 into .venv)"
 	@echo "make clean   remove build outputs (keeps .venv and runs/)"
+	@echo "make sweep   train and evaluate ALGOS x SEEDS into results/ (skips finished runs)"
+	@echo "make check-results  rerun the first 20 episodes of every committed seed 0 and compare"
 
 venv: $(STAMP)
 
@@ -37,11 +50,23 @@ chapters: $(STAMP)
 	$(BIN)/python tests/prepare_chapters.py $(CHAPTER_TESTS)
 	$(BIN)/python -m pytest --nbval-lax --nbval-cell-timeout=900 -p no:cacheprovider $(CHAPTER_TESTS)
 
+# book/build.py runs jupyter-book with warnings as errors, printing one line per chapter (its
+# whole output goes to build/book.log, and is printed when the build fails).
 # Chapters that read results/ are cached by their source; forget_stale_results.py drops them
 # from the cache when the committed runs have changed since they ran.
 book: $(STAMP)
 	$(BIN)/python book/forget_stale_results.py
-	$(BIN)/jupyter-book build book --warningiserror --keep-going --quiet
+	$(BIN)/python book/build.py book
+
+# Needs `make book` first; installs Debian's Chromium when it is missing. Screenshots of every
+# page land in build/book-screenshots/.
+check-book: $(STAMP)
+	$(BIN)/python tests/check_book.py --html book/_build/html --out build/book-screenshots
+
+# One deterministic episode of each committed seed-0 policy (and the random walker), as MP4s with
+# JSON sidecars (weights' sha256, command, provenance); the chapters refuse outdated ones.
+videos: $(STAMP)
+	$(BIN)/python -m minirl.video
 
 # The results part alone (the front page and the results chapter), executed afresh from results/
 # without running any other chapter, so it takes seconds, not the whole book's time. Its links to
@@ -54,6 +79,7 @@ results: $(STAMP)
 	printf 'format: jb-book\nroot: index\nchapters:\n  - file: chapters/07_results\n' > $(RESULTS_BOOK)/_toc.yml
 	$(BIN)/python -c "import yaml; c = yaml.safe_load(open('book/_config.yml')); \
 	  s = c['sphinx']['config']; s['suppress_warnings'] = s.get('suppress_warnings', []) + ['ref.doc', 'ref.ref', 'myst.xref_missing']; \
+	  c['sphinx']['local_extensions'] = {k: '$(CURDIR)/book/' + v for k, v in c['sphinx'].get('local_extensions', {}).items()}; \
 	  yaml.safe_dump(c, open('$(RESULTS_BOOK)/_config.yml', 'w'), allow_unicode=True)"
 	$(BIN)/jupyter-book build book --toc $(CURDIR)/$(RESULTS_BOOK)/_toc.yml \
 	  --config $(CURDIR)/$(RESULTS_BOOK)/_config.yml --path-output $(CURDIR)/$(RESULTS_BOOK) \
@@ -70,3 +96,9 @@ bench: $(STAMP)
 
 clean:
 	rm -rf book/_build build .pytest_cache
+
+sweep: $(STAMP)
+	$(BIN)/minirl sweep $(subst $(space),$(comma),$(strip $(ALGOS))) --seeds $(subst $(space),$(comma),$(strip $(SEEDS))) $(if $(VARIANT),--variant $(VARIANT)) $(SWEEP_ARGS)
+
+check-results: $(STAMP)
+	$(BIN)/minirl check-results

@@ -3,6 +3,9 @@
     minirl train ALGO [--env ID] [--seed N] [--episodes N] [--total-steps N] [--run-dir DIR]
                       [--resume] [--<any Config field> VALUE]
     minirl evaluate RUN_DIR [--episodes N] [--seed N]
+    minirl sweep ALGO[,ALGO...] --seeds SPEC [--variant NAME] [--address ADDR] [--results DIR]
+                 [--<any Config field> VALUE]
+    minirl check-results [ALGO ...] [--episodes N]
     minirl algorithms
 
 Bad input (an unknown algorithm, option or value, a wrong environment, a corrupt file) prints one
@@ -18,7 +21,14 @@ import sys
 import torch
 
 from minirl import algorithms
-from minirl.config import config_from_dict, field_docs, field_types, parse_value
+from minirl.config import (
+    config_from_dict,
+    field_docs,
+    field_types,
+    parse_value,
+    preset_values,
+    presets,
+)
 from minirl.errors import Diverged, UserError
 
 # Short spellings of common fields: `--env` for `--env-id`.
@@ -37,6 +47,12 @@ def _train_parser(algo: str, config_cls) -> argparse.ArgumentParser:
                      description=(config_cls.__doc__ or "").strip().splitlines()[0])
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in the run directory from its last checkpoint")
+    named = presets(algorithms.get(algo))
+    listing = "; ".join(f"{name}: " + ", ".join(f"{k}={v}" for k, v in values.items())
+                        for name, values in named.items())
+    parser.add_argument("--preset", default=None, metavar="NAME",
+                        help=(f"start from a named set of values ({listing}); options given "
+                              "beside it win") if named else "no presets for this algorithm")
     docs = field_docs(config_cls)
     kinds = field_types(config_cls)
     for f in dataclasses.fields(config_cls):
@@ -63,12 +79,35 @@ def train_command(argv: list[str]) -> int:
     parser = _train_parser(algo, module.Config)
     args = parser.parse_args(rest)
     kinds = field_types(module.Config)
-    values = {name: parse_value(name, text, kinds[name])
-              for name, text in vars(args).items() if name != "resume" and text is not None}
+    values = {name: parse_value(name, text, kinds[name]) for name, text in vars(args).items()
+              if name not in ("resume", "preset") and text is not None}
+    values = {**preset_values(module, args.preset), **values}
+    if args.resume:
+        values = _resumed_values(algo, module.Config, values)
     config = config_from_dict(module.Config, values)
     run_dir = module.train(config, resume=args.resume)
     print(run_dir)
     return 0
+
+
+def _resumed_values(algo: str, config_cls, given: dict) -> dict:
+    """The run directory's own config, with the options given on the command line on top.
+
+    So `minirl train ALGO --resume --run-dir DIR` resumes a run with its own options; an option
+    given that differs from the run's (other than its budget) is refused by the run itself.
+    """
+    from minirl import rundir
+
+    defaults = config_cls()
+    path = given.get("run_dir") or rundir.default_run_dir(
+        given.get("env_id", defaults.env_id), algo, given.get("seed", defaults.seed))
+    run = rundir.RunDir(path)
+    if not run.exists():
+        raise UserError(f"nothing to resume: {path} holds no run")
+    record = run.read_config(allow_module_env=":" in given.get("env_id", ""))
+    known = {f.name for f in dataclasses.fields(config_cls)}
+    stored = {k: v for k, v in record["config"].items() if k in known}
+    return {**stored, **given, "run_dir": str(path)}
 
 
 def evaluate_command(argv: list[str]) -> int:
@@ -92,10 +131,30 @@ def evaluate_command(argv: list[str]) -> int:
     return 0
 
 
+def sweep_command(argv: list[str]) -> int:
+    from minirl import sweep
+
+    return sweep.main(argv)
+
+
+def check_results_command(argv: list[str]) -> int:
+    from minirl import reproduce
+
+    return reproduce.main(argv)
+
+
+class _CurrentStderr(logging.StreamHandler):
+    """Writes to whatever sys.stderr is when a line is logged (a test may have replaced it)."""
+
+    def emit(self, record):
+        self.stream = sys.stderr
+        super().emit(record)
+
+
 def _log_to_stderr() -> None:
     logger = logging.getLogger("minirl")
     if not logger.handlers:
-        handler = logging.StreamHandler(sys.stderr)
+        handler = _CurrentStderr()
         handler.setFormatter(logging.Formatter("%(message)s"))
         logger.addHandler(handler)
         logger.setLevel(logging.INFO)
@@ -104,7 +163,8 @@ def _log_to_stderr() -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     _log_to_stderr()
-    commands = {"train": train_command, "evaluate": evaluate_command}
+    commands = {"train": train_command, "evaluate": evaluate_command, "sweep": sweep_command,
+                "check-results": check_results_command}
     try:
         if not argv or argv[0] in ("-h", "--help"):
             print(__doc__.strip())
@@ -113,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(list(algorithms.MODULES)))
             return 0
         if argv[0] not in commands:
-            raise UserError(f"unknown command {argv[0]!r}; use train, evaluate or algorithms")
+            raise UserError(f"unknown command {argv[0]!r}; use {', '.join(commands)} or algorithms")
         return commands[argv[0]](argv[1:])
     except UserError as exc:
         print(f"minirl: error: {exc}", file=sys.stderr)
@@ -121,6 +181,10 @@ def main(argv: list[str] | None = None) -> int:
     except Diverged as exc:
         print(f"minirl: diverged: {exc}", file=sys.stderr)
         return 3
+    except OSError as exc:  # a full or read-only disk where nothing else caught it
+        print(f"minirl: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

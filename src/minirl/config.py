@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from minirl.errors import UserError, require
 
 # Fields that may change when a run is resumed: they set how long to train, not what is trained.
-RESUMABLE_FIELDS = frozenset({"episodes", "total_steps", "run_dir", "checkpoint_every", "torch_threads"})
+RESUMABLE_FIELDS = frozenset({"episodes", "total_steps", "run_dir", "checkpoint_every", "torch_threads",
+                              "stop_after_episodes"})
 
 
 @dataclass
@@ -32,7 +33,7 @@ class RunConfig:
     episodes: int = 500
     """Training budget in episodes (the report trains every agent for 500)."""
     total_steps: int | None = None
-    """Optional budget in environment steps; training stops at whichever budget ends first."""
+    """Optional budget in environment steps, checked when an episode ends; whichever budget ends first stops training."""
     run_dir: str | None = None
     """Where the run is written; default runs/<env_id>/<algo>/seed<seed>."""
     checkpoint_every: int = 10
@@ -43,18 +44,23 @@ class RunConfig:
     """Torch intra-op threads; one per run lets two runs share a 2-core machine."""
     flush_denormal: bool = True
     """Treat subnormal floats (below 1.2e-38) as zero on the CPU: they make every kernel slow."""
+    stop_after_episodes: int | None = None
+    """Stop early, with a checkpoint and no policy, once this many episodes are done (for checks)."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float):
                 require(math.isfinite(value), f"{f.name} must be a finite number, got {value}")
+        require(0 <= self.seed < 2**32, f"seed must be in [0, 2**32), got {self.seed}")
         require(self.episodes > 0, f"episodes must be positive, got {self.episodes}")
         require(
             self.total_steps is None or self.total_steps > 0,
             f"total_steps must be positive, got {self.total_steps}",
         )
         require(self.checkpoint_every > 0, "checkpoint_every must be positive")
+        require(self.stop_after_episodes is None or self.stop_after_episodes > 0,
+                f"stop_after_episodes must be positive, got {self.stop_after_episodes}")
         require(self.torch_threads > 0, "torch_threads must be positive")
         require(self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
                 f"device must be 'cpu' or 'cuda', got {self.device!r}")
@@ -143,3 +149,20 @@ def config_differences(old: dict, new: dict) -> list[str]:
     old, new = json.loads(json.dumps(old)), json.loads(json.dumps(new))  # tuples become lists
     keys = (set(old) | set(new)) - RESUMABLE_FIELDS
     return sorted(k for k in keys if old.get(k) != new.get(k))
+
+
+def presets(module) -> dict[str, dict]:
+    """The named presets of an agent module (its `PRESETS`, {} if it has none)."""
+    return getattr(module, "PRESETS", {})
+
+
+def preset_values(module, name: str | None) -> dict:
+    """The Config values of preset `name` of `module` ({} for None); an unknown name is refused."""
+    if name is None:
+        return {}
+    known = presets(module)
+    if name not in known:
+        names = ", ".join(known) or "none"
+        raise UserError(f"{module.__name__.rsplit('.', 1)[-1]} has no preset {name!r} "
+                        f"(its presets: {names})")
+    return dict(known[name])

@@ -23,7 +23,7 @@ from torch import nn
 from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
-from minirl.evaluation import torch_policy
+from minirl.evaluation import load_checked, torch_policy
 from minirl.normalize import RewardScaler, RunningMeanStd
 from minirl.training import TrainingRun
 from minirl.vecenv import SeededVectorEnv
@@ -223,7 +223,9 @@ def train(config: Config, resume: bool = False):
                 rewards_t = torch.as_tensor(rewards, dtype=torch.float32)
                 for i in np.flatnonzero(done):
                     total, length = episode_returns.end(i, float(rewards[i]))
-                    if run.budget_left():  # env_steps: counting this step, not yet counted below
+                    # Every episode within the budget is recorded, also past an early stop, so
+                    # that the checkpoint at the end of this rollout is a consistent point.
+                    if run.budget_left(ignore_stop=True):  # env_steps: this step, counted below
                         run.end_episode(total, length, may_checkpoint=False,
                                         env_steps=run.env_steps + config.num_envs,
                                         log_std=float(policy.log_std.mean().detach()))
@@ -278,8 +280,7 @@ class EpisodeTotals(nn.Module):
 def load_policy(config: Config, weights: dict, env):
     """The deterministic policy (the Gaussian's mean, clipped to the bounds), for evaluation."""
     obs_dim, act_dim = space_dims(env)
-    policy = GaussianPolicy(obs_dim, act_dim, config)
-    policy.load_state_dict(weights)
+    policy = load_checked(GaussianPolicy(obs_dim, act_dim, config), weights)
     low = torch.as_tensor(env.action_space.low)
     high = torch.as_tensor(env.action_space.high)
     return torch_policy(lambda obs: torch.clamp(policy.eval()(obs), low, high))

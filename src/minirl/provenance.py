@@ -2,13 +2,20 @@
 
 import datetime
 import importlib.metadata
+import json
 import os
 import platform
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 _PACKAGES = ("minirl", "torch", "gymnasium", "numpy", "box2d", "safetensors")
+
+# A process that trains on another's behalf (a sweep's worker, through papermill's kernel) sets
+# this to a JSON object: its "command" replaces the kernel's own command line, and the whole
+# object is kept under "sweep" (the sweep command, the Ray version, the worker's host).
+SWEEP_ENV = "MINIRL_SWEEP_PROVENANCE"
 
 
 def _git(*args: str) -> str | None:
@@ -31,6 +38,26 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def code_hashes() -> dict[str, str]:
+    """SHA-256 of the source of every minirl module this process has imported, by file name.
+
+    A run records them, so that a chapter can tell whether the agent file (and the modules it
+    uses) that trained a committed run is the one in the reader's working tree.
+    """
+    import hashlib
+
+    package = Path(__file__).resolve().parent
+    hashes = {}
+    for module in list(sys.modules.values()):
+        file = getattr(module, "__file__", None)
+        if not file or not module.__name__.startswith("minirl"):
+            continue
+        path = Path(file).resolve()
+        if path.parent == package and path.suffix == ".py":
+            hashes[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return dict(sorted(hashes.items()))
+
+
 def now_utc() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
@@ -44,15 +71,21 @@ def provenance() -> dict:
         except importlib.metadata.PackageNotFoundError:
             versions[name] = None
     dirty = _git("status", "--porcelain", "--untracked-files=no")
-    return {
+    sweep = json.loads(os.environ[SWEEP_ENV]) if os.environ.get(SWEEP_ENV) else None
+    record = {
         "git_commit": _git("rev-parse", "HEAD"),
         "git_dirty": bool(dirty) if dirty is not None else None,
-        "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+        "command": sweep["command"] if sweep else " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
         "started_utc": now_utc(),
         "versions": versions,
+        "code": code_hashes(),
         "host": {
+            "name": socket.gethostname(),
             "cpu": cpu_model(),
             "cpu_count": os.cpu_count(),
             "platform": platform.platform(),
         },
     }
+    if sweep:
+        record["sweep"] = {k: v for k, v in sweep.items() if k != "command"}
+    return record

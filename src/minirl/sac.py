@@ -22,7 +22,7 @@ from torch import nn
 from minirl.config import RunConfig
 from minirl.envs import space_dims
 from minirl.errors import require
-from minirl.evaluation import torch_policy
+from minirl.evaluation import load_checked, torch_policy
 from minirl.nets import CriticEnsemble, adam, frozen, gradient_step, mlp, polyak_update
 from minirl.replay import Batch, ReplayBuffer
 from minirl.training import TrainingRun
@@ -72,6 +72,28 @@ class Config(RunConfig):
                      "hidden_layers", "critic_updates_per_step", "actor_updates_per_step"):
             require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
 # ANCHOR_END: config
+
+
+# ANCHOR: presets
+# Named sets of Config values beside the report's defaults: `minirl train sac --preset NAME`.
+PRESETS = {
+    # The report's SAC on BipedalWalkerHardcore-v3, its Table 4 (stopped there at episode 694).
+    # Fields the table does not give keep the defaults above (the report's Table 3).
+    "report-hardcore": {
+        "env_id": "BipedalWalkerHardcore-v3",
+        "episodes": 1500,
+        "batch_size": 256,
+        "buffer_size": 1_000_000,
+        "actor_lr": 3e-5,
+        "critic_lr": 3e-4,
+        "alpha_lr": 3e-4,
+        "gamma": 0.99,
+        "tau": 0.005,
+        "target_entropy": -3.0,
+        "hidden_size": 256,
+    },
+}
+# ANCHOR_END: presets
 
 
 # ANCHOR: networks
@@ -226,5 +248,4 @@ def load_policy(config: Config, weights: dict, env):
     obs_dim, act_dim = space_dims(env)
     hidden = (config.hidden_size,) * config.hidden_layers
     actor = Actor(obs_dim, act_dim, hidden, env.action_space.low, env.action_space.high)
-    actor.load_state_dict(weights)
-    return torch_policy(actor.eval())
+    return torch_policy(load_checked(actor, weights).eval())
