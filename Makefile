@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHAPTER_TESTS := build/chapter-tests
 
-.PHONY: help venv test unit chapters book results check-book videos lint bench clean sweep check-results
+.PHONY: help venv test unit chapters book results check-book videos lint bench clean sweep check-results check
 
 # make sweep ALGOS="sac td3" SEEDS="0 1 2 3 4" [VARIANT=name] [SWEEP_ARGS="--episodes 500"]
 ALGOS ?= random ddpg td3 sac ppo
@@ -23,6 +23,7 @@ help:
 	@echo "make check-book  open every built page in headless Chromium: math typeset, media load, no errors, offline"
 	@echo "make videos  render the committed agents' videos into results/videos/ (commit them)"
 	@echo "make test    unit tests, then every chapter run by nbval with fast parameters"
+	@echo "make check ALGO=td3  one agent's tests and its chapter (fast parameters): the loop after an edit"
 	@echo "make lint    ruff over the package, tests and chapters"
 	@echo "make bench   throughput of minirl against Stable-Baselines3 (installs SB3 into .venv)"
 	@echo "make clean   remove build outputs (keeps .venv and runs/)"
@@ -42,6 +43,18 @@ test: unit chapters
 
 unit: $(STAMP)
 	$(BIN)/python -m pytest --durations=12 tests
+
+# The quick loop after editing one agent (src/minirl/$(ALGO).py): its tests (tests/test_$(ALGO).py:
+# one per idea of the algorithm, then a short learning test on Pendulum) and its chapter with fast
+# parameters. Under two minutes on a laptop core.
+AGENTS := ddpg td3 sac ppo
+ALGO ?=
+check: $(STAMP)
+	@case " $(AGENTS) " in *" $(ALGO) "*) ;; *) echo "minirl: error: make check needs ALGO=NAME, one of: $(AGENTS)" >&2; exit 2;; esac
+	$(BIN)/python -m pytest -p no:cacheprovider tests/test_$(ALGO).py
+	rm -rf build/check-$(ALGO)
+	$(BIN)/python tests/prepare_chapters.py build/check-$(ALGO) $(wildcard chapters/*_$(ALGO).md) > /dev/null
+	$(BIN)/python -m pytest --nbval-lax -p no:cacheprovider build/check-$(ALGO)
 
 # Each chapter is converted from MyST markdown to .ipynb with its fast parameters injected
 # (tests/chapter_parameters/<chapter>.json), then executed by nbval: a cell that raises fails the target.

@@ -5,7 +5,9 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch
 
 from minirl.cli import main
 
@@ -57,3 +59,26 @@ TINY = {
 @pytest.fixture
 def tiny_args():
     return TINY
+
+
+# A batch of 5 random transitions of a 3-d observation, 2-d action task, actions in [-1, 1].
+LOW, HIGH = -np.ones(2, np.float32), np.ones(2, np.float32)
+
+
+def make_batch(n: int = 5, obs_dim: int = 3, act_dim: int = 2, terminated=None):
+    from minirl.replay import Batch
+
+    g = torch.Generator().manual_seed(0)
+    term = torch.zeros(n) if terminated is None else torch.tensor(terminated, dtype=torch.float32)
+    return Batch(torch.randn(n, obs_dim, generator=g), torch.rand(n, act_dim, generator=g) * 2 - 1,
+                 torch.randn(n, generator=g), torch.randn(n, obs_dim, generator=g), term)
+
+
+def learns_pendulum(algo: str, run: Path, *options: str, level: float = -300) -> None:
+    """Train `algo` on Pendulum-v1 with `options`, evaluate 10 episodes, require `level`."""
+    assert run_cli("train", algo, "--env", "Pendulum-v1", "--run-dir", run, *options) == 0
+    assert run_cli("evaluate", run, "--episodes", "10") == 0
+    mean = read_json(run / "eval.json")["mean"]
+    assert mean > level, (f"{algo} did not learn Pendulum-v1: it evaluates at {mean:.0f}, not above "
+                          f"{level} (random torques: about -1200). Its unit tests above say which "
+                          f"piece to look at first.")

@@ -130,3 +130,15 @@ def test_weights_round_trip(tmp_path):
     save_weights(tmp_path / "w.safetensors", state)
     loaded = load_weights(tmp_path / "w.safetensors")
     assert all(torch.equal(loaded[k], v) for k, v in state.items())
+
+
+def test_the_fall_penalty_reshapes_only_a_fall():
+    from minirl.envs import FALL_REWARD, training_reward
+
+    assert training_reward(FALL_REWARD, True, None) == FALL_REWARD  # unset: the environment's reward
+    assert training_reward(FALL_REWARD, True, -10.0) == -10.0  # a fall
+    assert training_reward(0.3, True, -10.0) == 0.3  # the end of the course reached
+    assert training_reward(FALL_REWARD, False, -10.0) == FALL_REWARD  # not the step that ended it
+    rewards = np.array([FALL_REWARD, 0.5, FALL_REWARD], np.float32)  # a vector environment's step
+    shaped = training_reward(rewards, np.array([True, True, False]), -5.0)
+    assert shaped.tolist() == [-5.0, 0.5, FALL_REWARD] and shaped.dtype == np.float32

@@ -1,4 +1,9 @@
-"""PPO's pieces against hand computations and references, and a short learning test."""
+"""PPO's ideas, one test each (`make check ALGO=ppo` runs them, the learning test and chapter 6).
+
+Each test is named after one piece of `src/minirl/ppo.py` (GAE, the clipped surrogate, the
+Gaussian policy, the vector environment), checked against a hand computation or a reference;
+its failure message says which idea an edit broke.
+"""
 
 import numpy as np
 import pytest
@@ -21,8 +26,12 @@ def test_gae_matches_a_hand_computed_trajectory():
     advantages, returns = ppo.gae(rewards, values, next_values, terminated, done, gamma=0.9, lam=0.8)
     # t=2: 3 - 0.7 = 2.3;  t=1: 2 + 0.9 * 0.9 - 0.6 = 2.21 (done: nothing from t=2);
     # t=0: 1 + 0.9 * 0.6 - 0.5 + 0.9 * 0.8 * 2.21 = 2.6312
-    assert advantages.squeeze(1).tolist() == pytest.approx([2.6312, 2.21, 2.3])
-    assert returns.squeeze(1).tolist() == pytest.approx([3.1312, 2.81, 3.0])
+    assert advantages.squeeze(1).tolist() == pytest.approx([2.6312, 2.21, 2.3]), (
+        "GAE: A_t = delta_t + gamma lambda A_{t+1}, restarted at every episode end, with "
+        "delta_t = r_t + gamma V(s_{t+1}) - V(s_t) bootstrapped after a time limit but not after "
+        "a termination (Schulman et al., 2016, Eq. 16)")
+    assert returns.squeeze(1).tolist() == pytest.approx([3.1312, 2.81, 3.0]), (
+        "the value function's targets are advantages plus values, A_t + V(s_t)")
 
 
 def test_gae_with_lambda_one_is_the_discounted_return_minus_value():
@@ -30,7 +39,8 @@ def test_gae_with_lambda_one_is_the_discounted_return_minus_value():
     values = torch.zeros(4, 1)
     terminated = torch.tensor([[0.0], [0.0], [0.0], [1.0]])
     advantages, _ = ppo.gae(rewards, values, torch.zeros(4, 1), terminated, terminated, 0.5, 1.0)
-    assert advantages.squeeze(1).tolist() == pytest.approx([1.875, 1.75, 1.5, 1.0])
+    assert advantages.squeeze(1).tolist() == pytest.approx([1.875, 1.75, 1.5, 1.0]), (
+        "GAE with lambda = 1 is the discounted return minus the value (Monte Carlo advantage)")
 
 
 @pytest.mark.parametrize("ratio, advantage, zero_gradient", [
@@ -44,7 +54,10 @@ def test_clipped_objective_gradient_vanishes_only_where_clipped(ratio, advantage
     log_prob = torch.tensor([np.log(ratio)], requires_grad=True)
     loss = ppo.clipped_surrogate(log_prob, torch.zeros(1), torch.tensor([advantage]), 0.2)
     loss.backward()
-    assert (log_prob.grad.abs().item() == 0.0) == zero_gradient
+    assert (log_prob.grad.abs().item() == 0.0) == zero_gradient, (
+        "the clipped surrogate min(rho A, clip(rho, 1 - eps, 1 + eps) A) must stop the gradient "
+        "exactly where the ratio has left the range in the advantage's direction, and nowhere "
+        "else (PPO paper, Eq. 7)")
 
 
 def test_gaussian_policy_log_prob():
@@ -55,7 +68,9 @@ def test_gaussian_policy_log_prob():
     mean = policy.mean(features)
     std = torch.exp(torch.tensor(-0.5))
     by_hand = (-0.5 * ((actions - mean) / std) ** 2 - torch.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
-    assert torch.allclose(policy.distribution(features).log_prob(actions).sum(-1), by_hand, atol=1e-5)
+    assert torch.allclose(policy.distribution(features).log_prob(actions).sum(-1), by_hand,
+                          atol=1e-5), ("the policy is a diagonal Gaussian with a state-independent "
+                                       "log-std: log pi(a|s) is the sum of per-dimension log-densities")
 
 
 def test_vector_env_state_replays_exactly():
@@ -83,7 +98,9 @@ def test_ppo_clearly_beats_random_on_pendulum(tmp_path):
     trained = read_json(run / "eval.json")["mean"]
     random_policy = lambda obs: np.random.default_rng(0).uniform(-2, 2, 1).astype(np.float32)  # noqa: E731
     baseline = evaluate(random_policy, "Pendulum-v1", episodes=10, progress=False)["mean"]
-    assert trained > baseline + 300, (trained, baseline)
+    assert trained > baseline + 300, (
+        f"PPO did not learn Pendulum-v1: it evaluates at {trained:.0f} against random torques' "
+        f"{baseline:.0f}. Its unit tests above say which piece to look at first.")
 
 
 def test_tiny_ppo_runs(tmp_path):

@@ -46,6 +46,8 @@ class RunConfig:
     """Treat subnormal floats (below 1.2e-38) as zero on the CPU: they make every kernel slow."""
     stop_after_episodes: int | None = None
     """Stop early, with a checkpoint and no policy, once this many episodes are done (for checks)."""
+    fall_penalty: float | None = None
+    """Training only (DDPG, TD3, SAC, PPO): the reward a fall (BipedalWalker's -100) is replaced by in what the agent learns from; None keeps -100. Curves and evaluation use the environment's reward."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):

@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from minirl.config import RunConfig
-from minirl.envs import space_dims
+from minirl.envs import space_dims, training_reward
 from minirl.errors import require
 from minirl.evaluation import load_checked, torch_policy
 from minirl.nets import CriticEnsemble, adam, frozen, gradient_step, mlp, polyak_update
@@ -153,7 +153,8 @@ def train(config: Config, resume: bool = False):
                 action = action.clamp(actor.center - actor.scale, actor.center + actor.scale)
                 action = action.cpu().numpy()
                 next_obs, reward, terminated, truncated, _ = env.step(action)
-                buffer.add(obs, action, reward, next_obs, terminated)
+                buffer.add(obs, action, training_reward(reward, terminated, config.fall_penalty),
+                           next_obs, terminated)
                 obs = next_obs
                 episode_return += float(reward)
                 length += 1

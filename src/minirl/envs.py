@@ -36,6 +36,23 @@ def make_env(env_id: str = DEFAULT_ENV_ID, render_mode: str | None = None, **kwa
     return env
 
 
+FALL_REWARD = -100.0  # BipedalWalker's reward on the step its hull touches the ground (the episode ends)
+
+
+def training_reward(reward, terminated, fall_penalty: float | None):
+    """The reward an agent learns from: the environment's own, with a fall's -100 replaced by
+    `fall_penalty` when that is set.
+
+    A training-only reshaping (`--fall-penalty`): metrics.csv and every evaluation keep the
+    environment's reward. Takes one step's reward and flag, or a vector environment's arrays.
+    """
+    if fall_penalty is None:
+        return reward
+    fell = np.logical_and(terminated, np.asarray(reward) == FALL_REWARD)
+    shaped = np.where(fell, fall_penalty, reward)
+    return shaped.astype(np.asarray(reward).dtype) if np.ndim(reward) else float(shaped)
+
+
 def space_dims(env: gym.Env) -> tuple[int, int]:
     """(observation size, action size) of a flat Box environment."""
     return env.observation_space.shape[0], env.action_space.shape[0]

@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from minirl.config import RunConfig
-from minirl.envs import space_dims
+from minirl.envs import space_dims, training_reward
 from minirl.errors import require
 from minirl.evaluation import load_checked, torch_policy
 from minirl.normalize import RewardScaler, RunningMeanStd
@@ -220,7 +220,9 @@ def train(config: Config, resume: bool = False):
                 obs, rewards, terminated, truncated, final_obs = envs.step(
                     np.clip(actions.numpy(), low, high))
                 done = terminated | truncated
-                rewards_t = torch.as_tensor(rewards, dtype=torch.float32)
+                # What the agent learns from (metrics.csv keeps the environment's rewards).
+                rewards_t = torch.as_tensor(training_reward(rewards, terminated, config.fall_penalty),
+                                            dtype=torch.float32)
                 for i in np.flatnonzero(done):
                     total, length = episode_returns.end(i, float(rewards[i]))
                     # Every episode within the budget is recorded, also past an early stop, so

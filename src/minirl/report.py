@@ -763,16 +763,52 @@ def show_agents(algo: str, variant: str | None = None, env_id: str = DEFAULT_ENV
                 log_extra: bool = False) -> AgentsSection:
     """The section of an algorithm's chapter on its committed agents (chapters 3-6): the figure
     of every agent's training curve and their mean (the report's Figures 4-7), the table of
-    agents, and a summary paragraph against the report, returned for the chapter's text."""
+    agents, and a summary paragraph against the report, returned for the chapter's text.
+
+    Above the figure, a note when the agent file in the working tree is not the code that trained
+    these runs (`minirl.code_identity`), with its diff and the command that trains the reader's
+    version into the variant "mine"; below them, that variant's runs once they exist."""
     import matplotlib.pyplot as plt
     from IPython.display import display
 
     runs = AlgorithmRuns(algo, variant, env_id, root)
     level, label = random_baseline(env_id, root)
-    figure = runs.plot(level, label, extra=extra, extra_label=extra_label, log_extra=log_extra)
-    if figure is not None:
-        plt.show()
-    table = runs.agents_table(level)
-    if len(table):
-        display(table.style.format(AGENT_TABLE_FORMATS, na_rep="–"))
+    show_code_notice(algo, runs)
+    groups = [runs]
+    if variant is None:
+        mine = AlgorithmRuns(algo, MINE, env_id, root)
+        if mine.agents:
+            groups.append(mine)
+    for group in groups:
+        figure = group.plot(level, label, extra=extra, extra_label=extra_label, log_extra=log_extra)
+        if figure is not None:
+            plt.show()
+        table = group.agents_table(level)
+        if len(table):
+            display(table.style.format(AGENT_TABLE_FORMATS, na_rep="–"))
     return AgentsSection(runs, level, label, runs.summary(level, label))
+
+
+MINE = "mine"  # the variant a reader trains their edited agent into (`make sweep ... VARIANT=mine`)
+
+
+def show_code_notice(algo: str, runs: AlgorithmRuns) -> bool:
+    """Display the note of `minirl.code_identity` when the working tree's agent file did not
+    train `runs` (nothing otherwise); True when it did."""
+    from IPython.display import HTML, display
+
+    from minirl import code_identity
+
+    if not runs.agents:
+        return True
+    results = runs.folder.parents[1]  # <results>/<env>/<algo>
+    check = code_identity.check_runs(algo, [a.path for a in runs.agents], results)
+    if not check.same:
+        display(HTML(code_identity.notice_html(check, seeds="0", variant=MINE)))
+    return check.same
+
+
+def show_code_notices(rows: list[AlgorithmRuns]) -> None:
+    """The results part's version: one note per algorithm whose agent file differs."""
+    for runs in rows:
+        show_code_notice(runs.algo, runs)

@@ -1,13 +1,18 @@
 """`minirl check-results`: do the committed runs still come out of today's code?
 
-    minirl check-results [ALGO ...] [--episodes N] [--results DIR] [--seed N]
+    minirl check-results [ALGO ...] [--episodes N] [--results DIR] [--seeds SPEC]
 
-For each algorithm with a committed run (seed 0 by default), the sweep trains the same config
+For each algorithm's committed runs (seed 0 by default), the sweep trains the same config
 again, with the run's own full budget (so that budget-dependent schedules such as PPO's
 learning-rate annealing match) but stopped after N episodes (20 by default), into a scratch
 folder. The first N rows of both metrics.csv files are then compared on every column but the wall
 time: episode, env_steps, return, length (and the agent's extra columns). Exit status 0 when every
 run reproduces, 1 when one does not.
+
+A run that reproduces has the hash of the agent file that reproduced it recorded in
+results/verified_code.json (`minirl.code_identity`): the chapters then count that file as the
+run's code, so a refactor or a new preset does not make them say that their runs came from other
+code. Commit the file after a check.
 """
 
 import io
@@ -15,9 +20,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from minirl import algorithms, rundir
+from minirl import algorithms, code_identity, rundir
 from minirl.errors import ArgumentParser, UserError
-from minirl.sweep import LOCATION_FIELDS, RunSpec, run_key, run_sweep
+from minirl.provenance import now_utc
+from minirl.sweep import LOCATION_FIELDS, RunSpec, parse_seeds, run_key, run_sweep
 
 ENV_ID = "BipedalWalker-v3"
 SCRATCH = Path("build") / "check-results"
@@ -40,30 +46,42 @@ def compare(committed: Path, fresh: Path, n: int) -> str:
     return f"reproduces ({n} of {n} rows identical)"
 
 
-def specs_for(results: Path, algos: list[str], seed: int, episodes: int) -> tuple[list, dict]:
+def specs_for(results: Path, algos: list[str], seeds: list[int], episodes: int) -> tuple[list, dict]:
     specs, verdicts = [], {}
     for algo in algos:
-        folder = results / ENV_ID / algo / f"seed{seed}"
-        if not (folder / rundir.CONFIG).exists():
-            verdicts[algo] = "no committed run"
-            continue
-        record = rundir.RunDir(folder).read_config()
-        known = {f for f in algorithms.get(algo).Config.__dataclass_fields__}
-        values = {k: v for k, v in record["config"].items() if k not in LOCATION_FIELDS}
-        gone = sorted(set(values) - known)
-        if gone:
-            verdicts[algo] = f"cannot be rerun: the code no longer has {', '.join(gone)}"
-            continue
-        specs.append(RunSpec(algo, values, run_key(ENV_ID, algo, seed), eval_episodes=0,
-                             stop_after_episodes=episodes))
+        for seed in seeds:
+            name = f"{algo} seed{seed}"
+            folder = results / ENV_ID / algo / f"seed{seed}"
+            if not (folder / rundir.CONFIG).exists():
+                verdicts[name] = "no committed run"
+                continue
+            record = rundir.RunDir(folder).read_config()
+            known = {f for f in algorithms.get(algo).Config.__dataclass_fields__}
+            values = {k: v for k, v in record["config"].items() if k not in LOCATION_FIELDS}
+            gone = sorted(set(values) - known)
+            if gone:
+                verdicts[name] = f"cannot be rerun: the code no longer has {', '.join(gone)}"
+                continue
+            specs.append(RunSpec(algo, values, run_key(ENV_ID, algo, seed), eval_episodes=0,
+                                 stop_after_episodes=episodes))
     return specs, verdicts
+
+
+def record_reproduction(results: Path, spec: RunSpec, episodes: int, command: str) -> None:
+    """Note in results/verified_code.json that the agent file of the fresh run reproduced it."""
+    fresh = rundir.RunDir(SCRATCH / spec.key).read_config()["provenance"]
+    name = code_identity.agent_file(spec.algo)
+    code_identity.record_verified(results, spec.key, {
+        "file": name, "sha256": fresh["code"][name], "commit": fresh.get("git_commit"),
+        "git_dirty": fresh.get("git_dirty"), "episodes": episodes, "checked_utc": now_utc(),
+        "command": command})
 
 
 def main(argv: list[str]) -> int:
     parser = ArgumentParser(prog="minirl check-results", description=__doc__.strip().splitlines()[0])
     parser.add_argument("algos", nargs="*", default=["random", "ddpg", "td3", "sac", "ppo"])
     parser.add_argument("--episodes", type=int, default=20, help="episodes compared (default 20)")
-    parser.add_argument("--seed", type=int, default=0, help="the committed seed rerun (default 0)")
+    parser.add_argument("--seeds", default="0", help="the committed seeds rerun, e.g. 0-4 (default 0)")
     parser.add_argument("--results", default="results", help="the committed runs (results/)")
     args = parser.parse_args(argv)
     if args.episodes <= 0:
@@ -71,18 +89,22 @@ def main(argv: list[str]) -> int:
     for algo in args.algos:
         algorithms.get(algo)
     results = Path(args.results)
-    specs, verdicts = specs_for(results, args.algos, args.seed, args.episodes)
+    specs, verdicts = specs_for(results, args.algos, parse_seeds(args.seeds), args.episodes)
     shutil.rmtree(SCRATCH, ignore_errors=True)
     log = io.StringIO()  # the sweep's own lines are kept out of the verdict table
     if specs:
         run_sweep(specs, SCRATCH, out=log)
+    command = " ".join(["minirl check-results", *argv])
     for spec in specs:
         committed = rundir.RunDir(results / spec.key).read_config()
-        verdicts[spec.algo] = (compare(results / spec.key, SCRATCH / spec.key, args.episodes)
-                               + f"; trained at {committed['provenance'].get('git_commit', '?')[:10]}")
+        verdict = compare(results / spec.key, SCRATCH / spec.key, args.episodes)
+        if verdict.startswith("reproduces"):
+            record_reproduction(results, spec, args.episodes, command)
+        verdicts[spec.name] = (verdict + "; trained at "
+                               + (committed["provenance"].get("git_commit") or "?")[:10])
     width = max(len(a) for a in verdicts)
-    for algo in args.algos:
-        print(f"{algo.ljust(width)}  {verdicts[algo]}")
+    for name, verdict in verdicts.items():
+        print(f"{name.ljust(width)}  {verdict}")
     return 0 if all(v.startswith(("reproduces", "no committed run")) for v in verdicts.values()) \
         else 1
 

@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from minirl.config import RunConfig
-from minirl.envs import space_dims
+from minirl.envs import space_dims, training_reward
 from minirl.errors import require
 from minirl.evaluation import load_checked, torch_policy
 from minirl.nets import CriticEnsemble, adam, frozen, gradient_step, mlp, polyak_update
@@ -228,7 +228,8 @@ def train(config: Config, resume: bool = False):
                     action, _ = actor.sample(torch.as_tensor(obs, device=device).unsqueeze(0))
                 action = action.squeeze(0).cpu().numpy()
                 next_obs, reward, terminated, truncated, _ = env.step(action)
-                buffer.add(obs, action, reward, next_obs, terminated)
+                buffer.add(obs, action, training_reward(reward, terminated, config.fall_penalty),
+                           next_obs, terminated)
                 obs = next_obs
                 episode_return += float(reward)
                 length += 1
