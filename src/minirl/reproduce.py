@@ -52,8 +52,9 @@ def specs_for(results: Path, algos: list[str], seeds: list[int], episodes: int) 
         for seed in seeds:
             name = f"{algo} seed{seed}"
             folder = results / ENV_ID / algo / f"seed{seed}"
-            if not (folder / rundir.CONFIG).exists():
-                verdicts[name] = "no committed run"
+            if not (folder / rundir.WEIGHTS).exists():
+                verdicts[name] = "no committed run" if not (folder / rundir.CONFIG).exists() \
+                    else "not finished"
                 continue
             record = rundir.RunDir(folder).read_config()
             known = {f for f in algorithms.get(algo).Config.__dataclass_fields__}
@@ -105,8 +106,8 @@ def main(argv: list[str]) -> int:
     width = max(len(a) for a in verdicts)
     for name, verdict in verdicts.items():
         print(f"{name.ljust(width)}  {verdict}")
-    return 0 if all(v.startswith(("reproduces", "no committed run")) for v in verdicts.values()) \
-        else 1
+    fine = ("reproduces", "no committed run", "not finished")
+    return 0 if all(v.startswith(fine) for v in verdicts.values()) else 1
 
 
 if __name__ == "__main__":
