@@ -3,6 +3,7 @@ after the sweep is killed, run on a Ray cluster joined by address, and refuse ba
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -77,6 +78,21 @@ def test_a_finished_run_with_another_config_is_refused_unless_a_variant_is_named
     assert refused.returncode == 2
     assert refused.stderr.startswith("minirl: error:") and "--variant" in refused.stderr
     assert _snapshot(results) == before
+
+
+def test_check_results_reruns_a_run_and_records_the_code_that_reproduced_it(swept, tmp_path):
+    from minirl import code_identity
+
+    results = tmp_path / "results"
+    shutil.copytree(swept[0], results)
+    done = subprocess.run([*MINIRL, "check-results", "td3", "--env", "Pendulum-v1", "--seeds", "0",
+                           "--episodes", "2", "--results", str(results)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "td3 seed0  reproduces (2 of 2 rows identical)" in done.stdout
+    verified = code_identity.read_verified(results)["Pendulum-v1/td3/seed0"]
+    assert [e["sha256"] for e in verified] == [code_identity.working_tree_hash("td3")]
+    assert verified[0]["episodes"] == 2 and verified[0]["command"].startswith("minirl check-results")
 
 
 def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):

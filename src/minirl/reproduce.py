@@ -1,6 +1,6 @@
 """`minirl check-results`: do the committed runs still come out of today's code?
 
-    minirl check-results [ALGO ...] [--episodes N] [--results DIR] [--seeds SPEC]
+    minirl check-results [ALGO ...] [--episodes N] [--results DIR] [--seeds SPEC] [--env ENV]
 
 For each algorithm's committed runs (seed 0 by default), the sweep trains the same config
 again, with the run's own full budget (so that budget-dependent schedules such as PPO's
@@ -21,11 +21,11 @@ import sys
 from pathlib import Path
 
 from minirl import algorithms, code_identity, rundir
+from minirl.envs import DEFAULT_ENV_ID
 from minirl.errors import ArgumentParser, UserError
 from minirl.provenance import now_utc
 from minirl.sweep import LOCATION_FIELDS, RunSpec, parse_seeds, run_key, run_sweep
 
-ENV_ID = "BipedalWalker-v3"
 SCRATCH = Path("build") / "check-results"
 
 
@@ -46,12 +46,13 @@ def compare(committed: Path, fresh: Path, n: int) -> str:
     return f"reproduces ({n} of {n} rows identical)"
 
 
-def specs_for(results: Path, algos: list[str], seeds: list[int], episodes: int) -> tuple[list, dict]:
+def specs_for(results: Path, env_id: str, algos: list[str], seeds: list[int],
+              episodes: int) -> tuple[list, dict]:
     specs, verdicts = [], {}
     for algo in algos:
         for seed in seeds:
             name = f"{algo} seed{seed}"
-            folder = results / ENV_ID / algo / f"seed{seed}"
+            folder = results / env_id / algo / f"seed{seed}"
             if not (folder / rundir.WEIGHTS).exists():
                 verdicts[name] = "no committed run" if not (folder / rundir.CONFIG).exists() \
                     else "not finished"
@@ -63,7 +64,7 @@ def specs_for(results: Path, algos: list[str], seeds: list[int], episodes: int) 
             if gone:
                 verdicts[name] = f"cannot be rerun: the code no longer has {', '.join(gone)}"
                 continue
-            specs.append(RunSpec(algo, values, run_key(ENV_ID, algo, seed), eval_episodes=0,
+            specs.append(RunSpec(algo, values, run_key(env_id, algo, seed), eval_episodes=0,
                                  stop_after_episodes=episodes))
     return specs, verdicts
 
@@ -84,13 +85,14 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--episodes", type=int, default=20, help="episodes compared (default 20)")
     parser.add_argument("--seeds", default="0", help="the committed seeds rerun, e.g. 0-4 (default 0)")
     parser.add_argument("--results", default="results", help="the committed runs (results/)")
+    parser.add_argument("--env", default=DEFAULT_ENV_ID, help=f"their environment ({DEFAULT_ENV_ID})")
     args = parser.parse_args(argv)
     if args.episodes <= 0:
         raise UserError(f"--episodes must be positive, got {args.episodes}")
     for algo in args.algos:
         algorithms.get(algo)
     results = Path(args.results)
-    specs, verdicts = specs_for(results, args.algos, parse_seeds(args.seeds), args.episodes)
+    specs, verdicts = specs_for(results, args.env, args.algos, parse_seeds(args.seeds), args.episodes)
     shutil.rmtree(SCRATCH, ignore_errors=True)
     log = io.StringIO()  # the sweep's own lines are kept out of the verdict table
     if specs:
