@@ -209,12 +209,34 @@ class RunStore:
         return changed, dict(self.progress)
 
 
+def kernel_manager_in(folder: Path) -> type:
+    """A kernel manager class whose kernels talk to this process over Unix sockets in `folder`.
+
+    Not TCP ports: two kernels starting at once on one machine can both pick the same free port,
+    and one of them then dies before its first reply ("Kernel died before replying to
+    kernel_info"). A class rather than an instance, so that the notebook client owns the kernel
+    and shuts it down when the notebook ends (it leaves a kernel it was handed running).
+    """
+    from jupyter_client.manager import AsyncKernelManager
+    from traitlets import default
+
+    class KernelManagerInFolder(AsyncKernelManager):
+        @default("transport")
+        def _transport_in_folder(self):
+            return "ipc"
+
+        @default("ip")
+        def _ip_in_folder(self):
+            return str(folder / "kernel")
+
+    return KernelManagerInFolder
+
+
 def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> dict[str, bytes]:
     """The body of one Ray task: run the notebook on the run's latest files; return its files."""
     import jupytext
     import nbformat
     import papermill
-    from jupyter_client.manager import AsyncKernelManager
 
     ray = _ray()
     work = Path(tempfile.mkdtemp(prefix="minirl-sweep-"))
@@ -271,15 +293,12 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
                                        "notebook_only": show_only})
     if not show_only:
         watcher.start()
-    # The kernel talks to this worker over Unix sockets in the run's own folder, not TCP ports:
-    # two kernels starting at once on one machine can both pick the same free port, and one of
-    # them then dies before its first reply ("Kernel died before replying to kernel_info").
-    kernel = AsyncKernelManager(kernel_name="python3", transport="ipc", ip=str(work / "kernel"))
     try:
         # start_timeout: on a machine busy with other runs a kernel can take minutes to start.
         papermill.execute_notebook(str(source), str(folder / NOTEBOOK), parameters=parameters,
                                    cwd=str(work), kernel_name="python3", progress_bar=False,
-                                   log_output=False, start_timeout=600, km=kernel)
+                                   log_output=False, start_timeout=600,
+                                   kernel_manager_class=kernel_manager_in(work))
         return read_files(folder, (NOTEBOOK,) if show_only else RUN_FILES)
     except papermill.PapermillExecutionError as exc:
         raise RunFailed(f"{spec.name}: {exc.ename}: {first_line(Exception(exc.evalue))}") from None
