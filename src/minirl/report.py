@@ -812,3 +812,48 @@ def show_code_notices(rows: list[AlgorithmRuns]) -> None:
     """The results part's version: one note per algorithm whose agent file differs."""
     for runs in rows:
         show_code_notice(runs.algo, runs)
+
+
+# ---------------------------------------------------------------------------------------------
+# Tuning runs (variants named tune-<setting>, on tuning seeds 100 and up)
+# ---------------------------------------------------------------------------------------------
+TUNING_PREFIX = "tune-"
+TUNING_SEEDS_FROM = 100  # settings are chosen on seeds >= 100; seeds 0-4 report the chosen one
+
+
+def config_changes(algo: str, config: dict) -> dict:
+    """The fields of a run's config that differ from the agent's defaults (the report's settings),
+    leaving out where and how long it ran."""
+    from minirl import algorithms
+
+    defaults = algorithms.get(algo).Config()
+    skip = {"seed", "run_dir", "checkpoint_every", "device", "torch_threads", "stop_after_episodes"}
+    changes = {}
+    for name, value in config.items():
+        if name in skip or not hasattr(defaults, name):
+            continue
+        default = getattr(defaults, name)
+        if (list(default) if isinstance(default, tuple) else default) != value:
+            changes[name] = value
+    return changes
+
+
+def tuning_table(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "results") -> pd.DataFrame:
+    """Every committed tuning setting of `algo`: what it changes, on which seeds, and how its
+    agents evaluated; the report's settings on the committed seeds 0-4 come first, for reference."""
+    folders = sorted(run_folder(algo, None, env_id, root).parent.glob(f"{algo}_{TUNING_PREFIX}*"))
+    groups = [AlgorithmRuns(algo, env_id=env_id, root=root)]
+    groups += [AlgorithmRuns(algo, f.name[len(algo) + 1:], env_id, root) for f in folders]
+    rows = []
+    for runs in groups:
+        if not runs.evaluated:
+            continue
+        changes = config_changes(algo, runs.evaluated[0].config)
+        means = runs.eval_means
+        rows.append({"setting": runs.variant or "report's settings",
+                     "changes": ", ".join(f"{k}={v}" for k, v in changes.items()) or "–",
+                     "seeds": seeds_label(a.seed for a in runs.evaluated),
+                     "agents": len(means), "mean": means.mean(),
+                     "std between agents": means.std(ddof=1) if len(means) > 1 else np.nan,
+                     "worst agent": means.min(), "each agent": ", ".join(f"{m:.0f}" for m in means)})
+    return pd.DataFrame(rows).set_index("setting") if rows else pd.DataFrame()
