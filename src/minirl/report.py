@@ -410,8 +410,8 @@ class AlgorithmRuns:
         """A paragraph, in Markdown, on the agents against the report; true whatever they scored."""
         name, n = self.name, len(self.evaluated)
         if n == 0:
-            return (f"No evaluated {name} agent is committed under `{display_path(self.folder)}` "
-                    "yet, so there is nothing of ours to set beside the report here.")
+            return (f"No evaluated {name} agent is committed yet, so there is nothing of ours to "
+                    "set beside the report here.")
         report_mean, report_std = REPORT_TABLE_1.get(self.algo, (None, None))
         means = self.eval_means
         episodes = {len(a.metrics) for a in self.evaluated}
@@ -431,11 +431,11 @@ class AlgorithmRuns:
                         f"{means.std(ddof=1):.1f} between agents.")
             if report_mean is not None:
                 inside = low <= report_mean <= high
-                text.append(f"The report's row is {report_mean} ± {report_std}, also a spread "
-                            f"between agents. A 95% bootstrap interval for our mean, drawing the "
-                            f"agents again, is [{low:.1f}, {high:.1f}], and the report's mean lies "
-                            + ("inside it: with this many agents the two rows cannot be told apart."
-                               if inside else
+                text.append(f"The report's row is {report_mean} ± {report_std}. A 95% bootstrap "
+                            f"interval for our mean, drawing the agents again, is "
+                            f"[{low:.1f}, {high:.1f}], and the report's mean lies "
+                            + ("inside it: with this many agents our mean is consistent with the "
+                               "report's." if inside else
                                f"{'below' if report_mean < low else 'above'} it."))
         if report_mean is not None and n == 1:
             text.append(f"The report's agents averaged {report_mean} ± {report_std}.")
