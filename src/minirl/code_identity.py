@@ -168,8 +168,11 @@ def train_yours_commands(algo: str, seeds: str = "0", variant: str = "mine") -> 
             f"minirl sweep {algo} --seeds {seeds} --variant {variant}")
 
 
-def notice_html(check: CodeCheck, seeds: str = "0", variant: str = "mine") -> str:
-    """One sentence, the collapsed diff and the command; "" when the runs came from your code."""
+def notice_html(check: CodeCheck, seeds: str = "0", variant: str = "mine",
+                yours: CodeCheck | None = None) -> str:
+    """One sentence, the collapsed diff and the command; "" when the runs came from your code.
+
+    `yours`: the check of the variant's runs, when they exist (shown below the committed ones)."""
     if check.same:
         return ""
     name = check.file
@@ -177,7 +180,7 @@ def notice_html(check: CodeCheck, seeds: str = "0", variant: str = "mine") -> st
     which = "these committed runs" if len(runs) > 1 else "this committed run"
     if check.differing:
         sentence = (f"Your <code>src/minirl/{name}</code> differs from the code that trained "
-                    f"{which}: what follows shows them, not your version.")
+                    f"{which}: the figure below shows them, not your version.")
     else:
         sentence = (f"The code that trained {which} is not recorded, so this page cannot tell "
                     f"whether it matches your <code>src/minirl/{name}</code>.")
@@ -186,9 +189,15 @@ def notice_html(check: CodeCheck, seeds: str = "0", variant: str = "mine") -> st
     if check.differing:
         parts.append(f"<details><summary>The diff of <code>{name}</code></summary>"
                      f"<pre>{html.escape(diff_text(check))}</pre></details>")
-    parts.append(f"<p>Train your version with <code>{make}</code> (or <code>{cli}</code>; add "
-                 f"<code>SWEEP_ARGS=\"--episodes 50\"</code> for a shorter try); this page then "
-                 f"shows its result beside the committed one.</p>")
+    if yours is not None and yours.same:
+        parts.append(f"<p>Your version's runs (variant <code>{variant}</code>, trained by this "
+                     f"<code>{name}</code>) follow in a second figure.</p>")
+    else:
+        again = (f"The runs of variant <code>{variant}</code> below came from yet another version of "
+                 f"<code>{name}</code>. " if yours is not None else "")
+        parts.append(f"<p>{again}Train your version with <code>{make}</code> (or <code>{cli}</code>; "
+                     f"add <code>SWEEP_ARGS=\"--episodes 50\"</code> for a shorter try); this page "
+                     f"then shows its result below the committed one.</p>")
     return '<div class="admonition warning">' + "".join(parts) + "</div>"
 
 

@@ -773,12 +773,9 @@ def show_agents(algo: str, variant: str | None = None, env_id: str = DEFAULT_ENV
 
     runs = AlgorithmRuns(algo, variant, env_id, root)
     level, label = random_baseline(env_id, root)
-    show_code_notice(algo, runs)
-    groups = [runs]
-    if variant is None:
-        mine = AlgorithmRuns(algo, MINE, env_id, root)
-        if mine.agents:
-            groups.append(mine)
+    mine = AlgorithmRuns(algo, MINE, env_id, root) if variant is None else None
+    groups = [runs] + ([mine] if mine is not None and mine.agents else [])
+    show_code_notice(algo, runs, mine=groups[1] if len(groups) > 1 else None)
     for group in groups:
         figure = group.plot(level, label, extra=extra, extra_label=extra_label, log_extra=log_extra)
         if figure is not None:
@@ -792,9 +789,9 @@ def show_agents(algo: str, variant: str | None = None, env_id: str = DEFAULT_ENV
 MINE = "mine"  # the variant a reader trains their edited agent into (`make sweep ... VARIANT=mine`)
 
 
-def show_code_notice(algo: str, runs: AlgorithmRuns) -> bool:
+def show_code_notice(algo: str, runs: AlgorithmRuns, mine: AlgorithmRuns | None = None) -> bool:
     """Display the note of `minirl.code_identity` when the working tree's agent file did not
-    train `runs` (nothing otherwise); True when it did."""
+    train `runs` (nothing otherwise); True when it did. `mine`: the reader's variant, if shown."""
     from IPython.display import HTML, display
 
     from minirl import code_identity
@@ -804,7 +801,9 @@ def show_code_notice(algo: str, runs: AlgorithmRuns) -> bool:
     results = runs.folder.parents[1]  # <results>/<env>/<algo>
     check = code_identity.check_runs(algo, [a.path for a in runs.agents], results)
     if not check.same:
-        display(HTML(code_identity.notice_html(check, seeds="0", variant=MINE)))
+        yours = (code_identity.check_runs(algo, [a.path for a in mine.agents], results)
+                 if mine is not None else None)
+        display(HTML(code_identity.notice_html(check, seeds="0", variant=MINE, yours=yours)))
     return check.same
 
 
