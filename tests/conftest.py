@@ -74,6 +74,30 @@ def make_batch(n: int = 5, obs_dim: int = 3, act_dim: int = 2, terminated=None):
                  torch.randn(n, generator=g), torch.randn(n, obs_dim, generator=g), term)
 
 
+def stored_transition(terminated: bool):
+    """One transition (reward 1) as the replay buffer stores it, read back as a Batch. The buffer
+    keeps only `terminated`: a step cut by the time limit is stored like any other."""
+    from minirl.replay import Batch, ReplayBuffer
+
+    buffer = ReplayBuffer(3, 2, capacity=4)
+    obs, action = np.zeros(3, np.float32), np.zeros(2, np.float32)
+    buffer.add(obs, action, 1.0, obs + 1, terminated=terminated)
+    rows = buffer._storage[:1]
+    return Batch(rows[:, :3], rows[:, 3:5], rows[:, 5], rows[:, 6:9], rows[:, 9])
+
+
+def optimizer_steps(algo: str, run: Path, episodes: int, *options: str) -> dict[str, int]:
+    """Train a tiny `algo` run on Pendulum-v1; the Adam step counts of its critic and actor."""
+    from minirl import rundir
+    from minirl.checkpoint import load_state
+
+    assert run_cli("train", algo, "--env", "Pendulum-v1", "--episodes", episodes, "--run-dir", run,
+                   *TINY[algo], *options) == 0
+    components = load_state(run / rundir.CHECKPOINT)["components"]
+    return {name: components[f"{name}_optimizer"]["state"][0]["step"].item()
+            for name in ("critic", "actor")}
+
+
 def learns_pendulum(algo: str, run: Path, *options: str, level: float = -300) -> None:
     """Train `algo` on Pendulum-v1 with `options`, evaluate 10 episodes, require `level`."""
     assert run_cli("train", algo, "--env", "Pendulum-v1", "--run-dir", run, *options) == 0

@@ -9,11 +9,10 @@ import copy
 import numpy as np
 import pytest
 import torch
-from conftest import HIGH, LOW, learns_pendulum, make_batch
+from conftest import HIGH, LOW, learns_pendulum, make_batch, stored_transition
 
 from minirl import ddpg
 from minirl.nets import CriticEnsemble
-from minirl.replay import Batch, ReplayBuffer
 
 
 def test_the_target_bootstraps_through_the_target_networks():
@@ -33,12 +32,7 @@ def test_the_target_bootstraps_through_the_target_networks():
 
 @pytest.mark.parametrize("terminated, bootstraps", [(True, False), (False, True)])
 def test_a_fall_stops_the_bootstrap_a_time_limit_does_not(terminated, bootstraps):
-    # The buffer stores only `terminated`: a transition cut by the time limit is stored like any other.
-    buffer = ReplayBuffer(3, 2, capacity=4)
-    obs, action = np.zeros(3, np.float32), np.zeros(2, np.float32)
-    buffer.add(obs, action, 1.0, obs + 1, terminated=terminated)
-    rows = buffer._storage[:1]
-    batch = Batch(rows[:, :3], rows[:, 3:5], rows[:, 5], rows[:, 6:9], rows[:, 9])
+    batch = stored_transition(terminated)
     actor, critic = ddpg.Actor(3, 2, (8,), LOW, HIGH), CriticEnsemble(3, 2, (8,), n=1)
     y = ddpg.td_target(batch, actor, critic, 0.99).item()
     next_q = critic(batch.next_obs, actor(batch.next_obs)).item()

@@ -8,11 +8,10 @@ the policy's entropy, weighted by a learned temperature. Each test is named afte
 import numpy as np
 import pytest
 import torch
-from conftest import HIGH, LOW, TINY, learns_pendulum, make_batch, run_cli
+from conftest import HIGH, LOW, learns_pendulum, make_batch, optimizer_steps
 from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
-from minirl import rundir, sac
-from minirl.checkpoint import load_state
+from minirl import sac
 from minirl.nets import CriticEnsemble
 
 
@@ -86,14 +85,11 @@ def test_the_temperature_falls_when_entropy_is_above_its_target(entropy_above_ta
 
 
 def test_two_critic_updates_per_actor_update(tmp_path):
-    run = tmp_path / "sac"
-    assert run_cli("train", "sac", "--env", "Pendulum-v1", "--episodes", "1", "--run-dir", run,
-                   *TINY["sac"]) == 0
-    components = load_state(run / rundir.CHECKPOINT)["components"]
+    steps = optimizer_steps("sac", tmp_path / "sac", 1)
     updates = 200 - 50 + 1  # learning starts once the buffer holds 50 transitions
-    assert components["critic_optimizer"]["state"][0]["step"].item() == 2 * updates, (
+    assert steps["critic"] == 2 * updates, (
         "the report's SAC takes critic_updates_per_step = 2 critic steps per environment step")
-    assert components["actor_optimizer"]["state"][0]["step"].item() == updates, (
+    assert steps["actor"] == updates, (
         "and one actor-and-temperature step per environment step")
 
 

@@ -5,15 +5,12 @@ smoothing and delayed policy updates. Each has a test named after it, whose fail
 says which of the three an edit of `src/minirl/td3.py` broke.
 """
 
-import numpy as np
 import pytest
 import torch
-from conftest import HIGH, LOW, TINY, learns_pendulum, make_batch, run_cli
+from conftest import HIGH, LOW, learns_pendulum, make_batch, optimizer_steps, stored_transition
 
-from minirl import rundir, td3
-from minirl.checkpoint import load_state
+from minirl import td3
 from minirl.nets import CriticEnsemble
-from minirl.replay import Batch, ReplayBuffer
 
 
 def test_clipped_double_q_the_target_uses_the_smaller_of_the_two_critics():
@@ -30,11 +27,7 @@ def test_clipped_double_q_the_target_uses_the_smaller_of_the_two_critics():
 
 @pytest.mark.parametrize("terminated, bootstraps", [(True, False), (False, True)])
 def test_a_fall_stops_the_bootstrap_a_time_limit_does_not(terminated, bootstraps):
-    buffer = ReplayBuffer(3, 2, capacity=4)
-    obs, action = np.zeros(3, np.float32), np.zeros(2, np.float32)
-    buffer.add(obs, action, 1.0, obs + 1, terminated=terminated)
-    rows = buffer._storage[:1]
-    batch = Batch(rows[:, :3], rows[:, 3:5], rows[:, 5], rows[:, 6:9], rows[:, 9])
+    batch = stored_transition(terminated)
     actor, critic = td3.Actor(3, 2, (8,), LOW, HIGH), CriticEnsemble(3, 2, (8,), n=2)
     with torch.no_grad():  # twin critics that agree: this test is about the bootstrap alone
         for p in critic.parameters():
@@ -82,12 +75,8 @@ def test_the_actor_climbs_the_first_critic_only():
 
 
 def test_delayed_policy_updates_the_actor_learns_every_policy_delay_steps(tmp_path):
-    run = tmp_path / "td3"
-    assert run_cli("train", "td3", "--env", "Pendulum-v1", "--episodes", "2", "--run-dir", run,
-                   *TINY["td3"], "--policy-delay", "3") == 0
-    components = load_state(run / rundir.CHECKPOINT)["components"]
-    critic_steps = components["critic_optimizer"]["state"][0]["step"].item()
-    actor_steps = components["actor_optimizer"]["state"][0]["step"].item()
+    steps = optimizer_steps("td3", tmp_path / "td3", 2, "--policy-delay", "3")
+    critic_steps, actor_steps = steps["critic"], steps["actor"]
     assert critic_steps == 400 - 50, "one critic step per environment step once learning starts"
     # ceil: the first critic update also updates the actor
     assert actor_steps == -(-critic_steps // 3), (
