@@ -101,12 +101,13 @@ class RunCode:
         return digest == self.recorded or any(e["sha256"] == digest for e in self.verified)
 
 
-def run_code(folder: Path, results: Path, algo: str) -> RunCode:
+def run_code(folder: Path, results: Path, algo: str, verified_by_key: dict) -> RunCode:
+    """What run `folder` recorded, and its entries of `verified_by_key` (`read_verified`)."""
     record = json.loads((Path(folder) / rundir.CONFIG).read_text())
     provenance = record.get("provenance", {})
     name = agent_file(algo)
     key = run_key(folder, results)
-    verified = read_verified(results).get(key, [])
+    verified = verified_by_key.get(key, [])
     commits = [c for c in [provenance.get("git_commit"), *(e.get("commit") for e in verified)] if c]
     return RunCode(key, name, provenance.get("code", {}).get(name), verified, commits)
 
@@ -140,8 +141,9 @@ def check_runs(algo: str, folders: list[Path], results: Path) -> CodeCheck:
     """Compare the working tree's agent file with the code of each run in `folders`."""
     digest = working_tree_hash(algo)
     check = CodeCheck(algo, agent_file(algo))
+    verified = read_verified(results)
     for folder in folders:
-        run = run_code(folder, results, algo)
+        run = run_code(folder, results, algo, verified)
         if run.recorded is None and not run.verified:
             check.unknown.append(run)
         elif not run.accepts(digest):
