@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 CHAPTER_TESTS := build/chapter-tests
 
-.PHONY: help venv test unit chapters book results check-book videos lint bench clean sweep check-results check
+.PHONY: help venv test unit chapters book results check-book videos lint bench clean sweep check-results check hardcore-transfer
 
 # make sweep ALGOS="sac td3" SEEDS="0 1 2 3 4" [VARIANT=name] [SWEEP_ARGS="--episodes 500"]
 ALGOS ?= random ddpg td3 sac ppo
@@ -29,6 +29,7 @@ help:
 	@echo "make clean   remove build outputs (keeps .venv and runs/)"
 	@echo "make sweep   train and evaluate ALGOS x SEEDS into results/ (skips finished runs)"
 	@echo "make check-results  rerun the first 20 episodes of every committed seed 0 and compare"
+	@echo "make hardcore-transfer  evaluate the committed standard-walker agents on BipedalWalkerHardcore-v3"
 
 venv: $(STAMP)
 
@@ -115,3 +116,14 @@ sweep: $(STAMP)
 
 check-results: $(STAMP)
 	$(BIN)/minirl check-results
+
+# The committed agents of the report's settings, trained on BipedalWalker-v3, evaluated on
+# BipedalWalkerHardcore-v3 (the Hardcore chapter's first table): 100 deterministic episodes each,
+# written to eval-BipedalWalkerHardcore-v3.json beside the run's eval.json. Agents already
+# evaluated there are skipped, so a cut run of this target goes on where it stopped.
+HARDCORE := BipedalWalkerHardcore-v3
+TRANSFER_RUNS := $(foreach a,random ddpg td3 sac ppo,$(wildcard results/BipedalWalker-v3/$(a)/seed[0-4]))
+hardcore-transfer: $(STAMP)
+	@for run in $(TRANSFER_RUNS); do \
+	  test -f $$run/eval-$(HARDCORE).json || $(BIN)/minirl evaluate $$run --env $(HARDCORE) || exit $$?; \
+	done

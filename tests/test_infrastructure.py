@@ -132,13 +132,28 @@ def test_weights_round_trip(tmp_path):
     assert all(torch.equal(loaded[k], v) for k, v in state.items())
 
 
-def test_the_fall_penalty_reshapes_only_a_fall():
+def test_the_fall_penalty_and_reward_scale_reshape_what_is_learnt():
+    from minirl.config import RunConfig
     from minirl.envs import FALL_REWARD, training_reward
 
-    assert training_reward(FALL_REWARD, True, None) == FALL_REWARD  # unset: the environment's reward
-    assert training_reward(FALL_REWARD, True, -10.0) == -10.0  # a fall
-    assert training_reward(0.3, True, -10.0) == 0.3  # the end of the course reached
-    assert training_reward(FALL_REWARD, False, -10.0) == FALL_REWARD  # not the step that ended it
+    unset, penalty = RunConfig(), RunConfig(fall_penalty=-10.0)
+    assert training_reward(FALL_REWARD, True, unset) == FALL_REWARD  # unset: the environment's reward
+    assert training_reward(FALL_REWARD, True, penalty) == -10.0  # a fall
+    assert training_reward(0.3, True, penalty) == 0.3  # the end of the course reached
+    assert training_reward(FALL_REWARD, False, penalty) == FALL_REWARD  # not the step that ended it
     rewards = np.array([FALL_REWARD, 0.5, FALL_REWARD], np.float32)  # a vector environment's step
-    shaped = training_reward(rewards, np.array([True, True, False]), -5.0)
+    shaped = training_reward(rewards, np.array([True, True, False]), RunConfig(fall_penalty=-5.0))
     assert shaped.tolist() == [-5.0, 0.5, FALL_REWARD] and shaped.dtype == np.float32
+    # TD3-FORK's Hardcore shaping: a fall costs -5, every other reward counts five times.
+    fork = RunConfig(fall_penalty=-5.0, reward_scale=5.0)
+    shaped = training_reward(rewards, np.array([True, True, False]), fork)
+    assert shaped.tolist() == [-5.0, 2.5, 5 * FALL_REWARD]
+    assert training_reward(FALL_REWARD, True, RunConfig(reward_scale=5.0)) == FALL_REWARD  # fall kept
+
+
+def test_bad_reshaping_options_are_refused_in_one_line():
+    from minirl.config import RunConfig
+
+    for bad in ({"reward_scale": 0.0}, {"keep_successes": 1.5}, {"keep_successes": -0.1}):
+        with pytest.raises(UserError, match=next(iter(bad))):
+            RunConfig(**bad)

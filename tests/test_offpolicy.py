@@ -67,6 +67,28 @@ def test_critic_loss_sums_the_members_mse():
     assert torch.allclose(td3.critic_loss(batch, critic, target), (q ** 2).mean(1).sum())
 
 
+def test_held_back_episodes_are_stored_unless_they_succeeded():
+    buffer = ReplayBuffer(2, 1, capacity=10, keep_successes=0.0, success_return=250.0)
+
+    def episode(reward, steps=3):
+        for _ in range(steps):
+            buffer.add(np.zeros(2), np.zeros(1), reward, np.zeros(2), False)
+
+    episode(1.0)
+    assert len(buffer) == 0  # held back until the episode ends
+    buffer.end_episode(-100.0)  # a failure: stored
+    assert len(buffer) == 3
+    episode(2.0)
+    buffer.end_episode(300.0)  # a success, kept with probability 0: dropped
+    assert len(buffer) == 3 and set(buffer._storage[:3, 3].tolist()) == {1.0}
+    episode(3.0)
+    buffer.end_episode(249.9)  # just below success_return: stored
+    assert len(buffer) == 6
+    plain = ReplayBuffer(2, 1, capacity=10)  # keep_successes = 1: every row written at once
+    plain.add(np.zeros(2), np.zeros(1), 1.0, np.zeros(2), False)
+    assert len(plain) == 1
+
+
 def test_replay_buffer_wraps_and_restores():
     buffer = ReplayBuffer(2, 1, capacity=3)
     for i in range(5):

@@ -20,20 +20,29 @@ def _train_cmd(algo, run_dir, episodes, extra=()):
             "--checkpoint-every", "2", "--run-dir", str(run_dir), *TINY[algo], *extra]
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac", "ppo"])
-def test_sigkilled_run_resumes_exactly(algo, tmp_path):
+# The Hardcore recipe's training-only options, with a success threshold Pendulum's returns cross,
+# so that the buffer both keeps and drops held-back episodes.
+RECIPE = ("--fall-penalty", "-5", "--reward-scale", "5", "--keep-successes", "0.5",
+          "--success-return", "-1300")
+
+
+@pytest.mark.parametrize("algo, extra", [("ddpg", ()), ("td3", ()), ("sac", ()), ("ppo", ()),
+                                         ("td3", RECIPE)],
+                         ids=["ddpg", "td3", "sac", "ppo", "td3-hardcore-recipe"])
+def test_sigkilled_run_resumes_exactly(algo, extra, tmp_path):
     episodes = 40 if algo == "ppo" else 7  # PPO is fast: give the kill time to land mid-run
     reference = tmp_path / "reference"
-    subprocess.run(_train_cmd(algo, reference, episodes), check=True, capture_output=True)
+    subprocess.run(_train_cmd(algo, reference, episodes, extra), check=True, capture_output=True)
 
     killed = tmp_path / "killed"
-    process = subprocess.Popen(_train_cmd(algo, killed, episodes), stdout=subprocess.DEVNULL,
+    process = subprocess.Popen(_train_cmd(algo, killed, episodes, extra), stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
     wait_for_rows(killed, 3, process)
     process.send_signal(signal.SIGKILL)
     process.wait()
     assert len(read_metrics(killed)) < episodes, "the run finished before it could be killed"
-    subprocess.run(_train_cmd(algo, killed, episodes, ["--resume"]), check=True, capture_output=True)
+    subprocess.run(_train_cmd(algo, killed, episodes, [*extra, "--resume"]), check=True,
+                   capture_output=True)
 
     rows = read_metrics(killed)
     assert [int(r["episode"]) for r in rows] == list(range(1, episodes + 1)), "gap or duplicate"

@@ -2,7 +2,7 @@
 
     minirl train ALGO [--env ID] [--seed N] [--episodes N] [--total-steps N] [--run-dir DIR]
                       [--resume] [--<any Config field> VALUE]
-    minirl evaluate RUN_DIR [--episodes N] [--seed N]
+    minirl evaluate RUN_DIR [--episodes N] [--seed N] [--env ENV_ID]
     minirl sweep ALGO[,ALGO...] --seeds SPEC [--variant NAME] [--address ADDR] [--results DIR]
                  [--<any Config field> VALUE]
     minirl check-results [ALGO ...] [--episodes N]
@@ -106,18 +106,21 @@ def evaluate_command(argv: list[str]) -> int:
     from minirl.evaluation import evaluate_run
 
     parser = ArgumentParser(prog="minirl evaluate",
-                     description="Evaluate a run's policy deterministically; writes eval.json.")
+                     description="Evaluate a run's policy deterministically; writes eval.json (eval-ENV_ID.json with --env).")
     parser.add_argument("run_dir", help="a run directory written by minirl train")
     parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes (default 100)")
     parser.add_argument("--seed", type=int, default=1000,
                         help="episode i is reset with seed SEED + i (default 1000)")
+    parser.add_argument("--env", default=None, metavar="ENV_ID",
+                        help="evaluate on this environment instead of the one the run trained on "
+                             "(same spaces, e.g. BipedalWalkerHardcore-v3); writes eval-ENV_ID.json")
     args = parser.parse_args(argv)
     if args.episodes <= 0:
         raise UserError(f"--episodes must be positive, got {args.episodes}")
     # One observation at a time: a second intra-op thread only adds synchronisation (10x slower
     # measured here while another run kept the other core busy).
     torch.set_num_threads(1)
-    result = evaluate_run(args.run_dir, episodes=args.episodes, seed=args.seed)
+    result = evaluate_run(args.run_dir, episodes=args.episodes, seed=args.seed, env_id=args.env)
     print(f"{result['algo']} on {result['env_id']}: {result['mean']:.1f} ± {result['std']:.1f} "
           f"over {result['episodes']} episodes (seeds {args.seed}..{args.seed + args.episodes - 1})")
     return 0

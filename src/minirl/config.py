@@ -48,6 +48,12 @@ class RunConfig:
     """Stop early, with a checkpoint and no policy, once this many episodes are done (for checks)."""
     fall_penalty: float | None = None
     """Training only (DDPG, TD3, SAC, PPO): the reward a fall (BipedalWalker's -100) is replaced by in what the agent learns from; None keeps -100. Curves and evaluation use the environment's reward."""
+    reward_scale: float = 1.0
+    """Training only (DDPG, TD3, SAC, PPO): every reward but a fall's is multiplied by this in what the agent learns from (TD3-FORK on Hardcore: 5, with fall_penalty -5)."""
+    keep_successes: float = 1.0
+    """Training only (DDPG, TD3, SAC): the probability that an episode returning at least success_return enters the replay buffer; every other episode always does. Below 1, the buffer holds mostly what went wrong (TD3-FORK's Hardcore recipe)."""
+    success_return: float = 250.0
+    """The episode return from which keep_successes applies."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -64,6 +70,8 @@ class RunConfig:
         require(self.stop_after_episodes is None or self.stop_after_episodes > 0,
                 f"stop_after_episodes must be positive, got {self.stop_after_episodes}")
         require(self.torch_threads > 0, "torch_threads must be positive")
+        require(self.reward_scale > 0, f"reward_scale must be positive, got {self.reward_scale}")
+        require(0 <= self.keep_successes <= 1, f"keep_successes must be in [0, 1], got {self.keep_successes}")
         require(self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
                 f"device must be 'cpu' or 'cuda', got {self.device!r}")
 

@@ -43,7 +43,7 @@ class Config(RunConfig):
     buffer_size: int = 200_000
     """Replay buffer capacity in transitions."""
     learning_starts: int = 1000
-    """Uniform random actions, and no gradient steps, until this many environment steps."""
+    """Uniform random actions until this many environment steps, and gradient steps once the buffer holds more than this many transitions."""
     exploration_noise: float = 0.3
     """Standard deviation of the Gaussian noise added to the actor's action (in episode 1)."""
     noise_decay: float = 0.99
@@ -63,6 +63,7 @@ class Config(RunConfig):
             require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
         for name in ("batch_size", "buffer_size", "learning_starts", "hidden_size", "hidden_layers"):
             require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
+        require(self.learning_starts < self.buffer_size, "learning_starts must be below buffer_size")
 # ANCHOR_END: config
 
 
@@ -134,7 +135,9 @@ def train(config: Config, resume: bool = False):
         critic_target = copy.deepcopy(critic).requires_grad_(False)
         actor_optimizer = adam(actor.parameters(), config.actor_lr)
         critic_optimizer = adam(critic.parameters(), config.critic_lr)
-        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, device=config.device)
+        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, device=config.device,
+                              keep_successes=config.keep_successes,
+                              success_return=config.success_return)
         run.start(extra_metrics=("noise_std",), actor=actor, actor_target=actor_target,
                   critic=critic, critic_target=critic_target, actor_optimizer=actor_optimizer,
                   critic_optimizer=critic_optimizer, buffer=buffer)
@@ -153,17 +156,18 @@ def train(config: Config, resume: bool = False):
                 action = action.clamp(actor.center - actor.scale, actor.center + actor.scale)
                 action = action.cpu().numpy()
                 next_obs, reward, terminated, truncated, _ = env.step(action)
-                buffer.add(obs, action, training_reward(reward, terminated, config.fall_penalty),
+                buffer.add(obs, action, training_reward(reward, terminated, config),
                            next_obs, terminated)
                 obs = next_obs
                 episode_return += float(reward)
                 length += 1
                 done = terminated or truncated
 
-                if run.env_steps >= config.learning_starts:
+                if len(buffer) > config.learning_starts:
                     update(buffer, actor, actor_target, critic, critic_target, actor_optimizer,
                            critic_optimizer, config)
                 run.count_step()
+            buffer.end_episode(episode_return)  # stores the episode if it was held back
             run.end_episode(episode_return, length, noise_std=noise_std)
         return run.finish(actor)
 # ANCHOR_END: train

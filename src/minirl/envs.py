@@ -39,18 +39,24 @@ def make_env(env_id: str = DEFAULT_ENV_ID, render_mode: str | None = None, **kwa
 FALL_REWARD = -100.0  # BipedalWalker's reward on the step its hull touches the ground (the episode ends)
 
 
-def training_reward(reward, terminated, fall_penalty: float | None):
+# ANCHOR: training_reward
+def training_reward(reward, terminated, config):
     """The reward an agent learns from: the environment's own, with a fall's -100 replaced by
-    `fall_penalty` when that is set.
+    `config.fall_penalty` when that is set and every other reward multiplied by
+    `config.reward_scale`.
 
-    A training-only reshaping (`--fall-penalty`): metrics.csv and every evaluation keep the
-    environment's reward. Takes one step's reward and flag, or a vector environment's arrays.
+    A training-only reshaping (`--fall-penalty`, `--reward-scale`): metrics.csv and every
+    evaluation keep the environment's reward. Takes one step's reward and flag, or a vector
+    environment's arrays.
     """
-    if fall_penalty is None:
+    fall_penalty, scale = config.fall_penalty, config.reward_scale
+    if fall_penalty is None and scale == 1.0:
         return reward
     fell = np.logical_and(terminated, np.asarray(reward) == FALL_REWARD)
-    shaped = np.where(fell, fall_penalty, reward)
+    shaped = np.where(fell, FALL_REWARD if fall_penalty is None else fall_penalty,
+                      np.asarray(reward) * scale)
     return shaped.astype(np.asarray(reward).dtype) if np.ndim(reward) else float(shaped)
+# ANCHOR_END: training_reward
 
 
 def space_dims(env: gym.Env) -> tuple[int, int]:

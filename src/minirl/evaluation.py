@@ -110,10 +110,31 @@ def load_checked(module: torch.nn.Module, weights: dict, what: str = "policy") -
     return module
 
 
-def evaluate_run(path, episodes: int = 100, seed: int = 1000, progress: bool = True) -> dict:
-    """Evaluate the policy of a run directory and write its eval.json."""
+def evaluate_run(path, episodes: int = 100, seed: int = 1000, progress: bool = True,
+                 env_id: str | None = None) -> dict:
+    """Evaluate the policy of a run directory and write its eval.json; with `env_id`, on that
+    environment instead of the one it trained on (same spaces), into eval-<env_id>.json."""
     algo, config, policy = load_run_policy(path)
-    result = evaluate(policy, config.env_id, episodes=episodes, seed=seed, progress=progress)
-    result = {"algo": algo, **result, "provenance": provenance()}
-    rundir.RunDir(path).write_eval(result)
+    if env_id is not None and env_id != config.env_id:
+        _check_same_spaces(config.env_id, env_id)
+    else:
+        env_id = None
+    result = evaluate(policy, env_id or config.env_id, episodes=episodes, seed=seed,
+                      progress=progress)
+    trained_on = {"trained_on": config.env_id} if env_id else {}
+    result = {"algo": algo, **result, **trained_on, "provenance": provenance()}
+    rundir.RunDir(path).write_eval(result, env_id)
     return result
+
+
+def _check_same_spaces(trained_on: str, env_id: str) -> None:
+    envs = [make_env(trained_on), make_env(env_id)]
+    try:
+        (a, b) = envs
+        if (a.observation_space.shape != b.observation_space.shape
+                or a.action_space.shape != b.action_space.shape):
+            raise UserError(f"a policy trained on {trained_on} cannot act in {env_id}: its "
+                            f"observation or action space has another shape")
+    finally:
+        for env in envs:
+            env.close()

@@ -82,6 +82,7 @@ class Config(RunConfig):
         for name in ("rollout_steps", "epochs", "minibatch_size", "num_envs"):
             require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
         require(self.rollout_steps % self.num_envs == 0, "rollout_steps must be a multiple of num_envs")
+        require(self.keep_successes == 1, "keep_successes filters a replay buffer; PPO learns from its own rollouts")
         require(self.hidden_sizes and all(h > 0 for h in self.hidden_sizes),
                 "hidden_sizes must be positive widths")
 # ANCHOR_END: config
@@ -221,7 +222,7 @@ def train(config: Config, resume: bool = False):
                     np.clip(actions.numpy(), low, high))
                 done = terminated | truncated
                 # What the agent learns from (metrics.csv keeps the environment's rewards).
-                rewards_t = torch.as_tensor(training_reward(rewards, terminated, config.fall_penalty),
+                rewards_t = torch.as_tensor(training_reward(rewards, terminated, config),
                                             dtype=torch.float32)
                 for i in np.flatnonzero(done):
                     total, length = episode_returns.end(i, float(rewards[i]))

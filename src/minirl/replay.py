@@ -7,6 +7,11 @@ is a NumPy array and torch reads it through a zero-copy view.
 
 Only `terminated` is stored, not `truncated`: a time-limit cut is not a real end of the episode,
 so its next state is bootstrapped like any other (Gymnasium 1.x separates the two flags).
+
+With `keep_successes` below 1 the buffer holds an episode's transitions back until the episode
+ends (`end_episode`), then keeps them all if the episode returned less than `success_return`, and
+only with probability `keep_successes` otherwise: the buffer fills with the episodes that went
+wrong, which is where there is most to learn on Hardcore (TD3-FORK's recipe, Wei and Ying 2021).
 """
 
 import os
@@ -36,8 +41,11 @@ class Batch(NamedTuple):
 class ReplayBuffer:
     """A ring buffer of `capacity` transitions; the oldest is overwritten when it is full."""
 
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int, device: str = "cpu"):
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int, device: str = "cpu",
+                 keep_successes: float = 1.0, success_return: float = 250.0):
         self.obs_dim, self.act_dim, self.capacity = obs_dim, act_dim, capacity
+        self.keep_successes, self.success_return = keep_successes, success_return
+        self._episode: list[np.ndarray] | None = [] if keep_successes < 1 else None  # held back
         self.width = 2 * obs_dim + act_dim + 2
         self.device = torch.device(device)
         needed = capacity * self.width * 4
@@ -54,8 +62,26 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return self.size
 
+    # ANCHOR: held_back_episodes
     def add(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
         row = np.concatenate([obs, action, [reward], next_obs, [float(terminated)]], dtype=np.float32)
+        if self._episode is not None:
+            self._episode.append(row)
+        else:
+            self._write(row)
+
+    def end_episode(self, episode_return: float) -> None:
+        """Store the held-back episode, or drop it (a success, with probability
+        1 - keep_successes, drawn from torch's seeded generator); a no-op when nothing is held."""
+        if self._episode is None:
+            return
+        if episode_return < self.success_return or float(torch.rand(())) < self.keep_successes:
+            for row in self._episode:
+                self._write(row)
+        self._episode.clear()
+    # ANCHOR_END: held_back_episodes
+
+    def _write(self, row: np.ndarray) -> None:
         if self.device.type == "cpu":
             self._rows[self._next] = row
         else:

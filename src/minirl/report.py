@@ -80,6 +80,14 @@ REPORT_TABLE_3 = {
     "epochs per batch": {"sac": None, "td3": None, "ddpg": None, "ppo": 10},
 }
 
+# Section 6 (Future Work) and Appendix C: the report's SAC on BipedalWalkerHardcore-v3, with the
+# hyperparameters of its Table 4 (`sac.PRESETS["report-hardcore"]`).
+HARDCORE_ENV_ID = "BipedalWalkerHardcore-v3"
+REPORT_HARDCORE_SAC = -6.9  # Section 6: mean of 100 deterministic evaluation episodes
+REPORT_HARDCORE_STOPPED_AT = 694  # Section 6: the checkpoint evaluated, "where the training curve appeared to stabilise"
+REPORT_HARDCORE_EPISODES = 1500  # Table 4: training episodes planned
+REPORT_HARDCORE_STEP_LIMIT = 2000  # Section 6: "a reward of 300 within 2000 time steps"
+
 ALGORITHM_NAMES = {"random": "Random", "ddpg": "DDPG", "td3": "TD3", "sac": "SAC", "ppo": "PPO"}
 TABLE_1_VARIANTS = ("tuned",)  # variants shown as extra rows of Table 1 once their runs exist
 

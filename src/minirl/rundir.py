@@ -26,6 +26,11 @@ CHECKPOINT = "checkpoint.safetensors"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.safetensors"
 LOCK = ".lock"
 
+
+def eval_file(env_id: str | None = None) -> str:
+    """eval.json for the run's own environment; eval-<env_id>.json for another one."""
+    return EVAL if env_id is None else f"eval-{env_id}.json"
+
 METRIC_COLUMNS = ("episode", "env_steps", "return", "length", "wall_seconds")
 
 
@@ -120,11 +125,11 @@ class RunDir:
         return MetricsWriter(self.file(METRICS), columns)
 
     # --- eval.json ---------------------------------------------------------------------------
-    def write_eval(self, result: dict) -> None:
-        write_json(self.file(EVAL), result)
+    def write_eval(self, result: dict, env_id: str | None = None) -> None:
+        write_json(self.file(eval_file(env_id)), result)
 
-    def read_eval(self) -> dict:
-        return read_json(self.file(EVAL))
+    def read_eval(self, env_id: str | None = None) -> dict:
+        return read_json(self.file(eval_file(env_id)))
 
 
 class MetricsWriter:

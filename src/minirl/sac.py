@@ -71,6 +71,7 @@ class Config(RunConfig):
         for name in ("batch_size", "buffer_size", "learning_starts", "hidden_size",
                      "hidden_layers", "critic_updates_per_step", "actor_updates_per_step"):
             require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
+        require(self.learning_starts <= self.buffer_size, "learning_starts must not exceed buffer_size")
 # ANCHOR_END: config
 
 
@@ -215,7 +216,9 @@ def train(config: Config, resume: bool = False):
                                 {"params": temperature.parameters(), "lr": config.alpha_lr}],
                                config.actor_lr)
         critic_optimizer = adam(critic.parameters(), config.critic_lr)
-        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, device=config.device)
+        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, device=config.device,
+                              keep_successes=config.keep_successes,
+                              success_return=config.success_return)
         run.start(extra_metrics=("alpha",), actor=actor, critic=critic, critic_target=critic_target,
                   temperature=temperature, actor_optimizer=actor_optimizer,
                   critic_optimizer=critic_optimizer, buffer=buffer)
@@ -228,7 +231,7 @@ def train(config: Config, resume: bool = False):
                     action, _ = actor.sample(torch.as_tensor(obs, device=device).unsqueeze(0))
                 action = action.squeeze(0).cpu().numpy()
                 next_obs, reward, terminated, truncated, _ = env.step(action)
-                buffer.add(obs, action, training_reward(reward, terminated, config.fall_penalty),
+                buffer.add(obs, action, training_reward(reward, terminated, config),
                            next_obs, terminated)
                 obs = next_obs
                 episode_return += float(reward)
@@ -239,6 +242,7 @@ def train(config: Config, resume: bool = False):
                     update(buffer, actor, critic, critic_target, temperature, actor_optimizer,
                            critic_optimizer, config, target_entropy)
                 run.count_step()
+            buffer.end_episode(episode_return)  # stores the episode if it was held back
             run.end_episode(episode_return, length, alpha=float(temperature().detach()))
         return run.finish(actor)
 # ANCHOR_END: train

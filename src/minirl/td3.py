@@ -45,7 +45,7 @@ class Config(RunConfig):
     buffer_size: int = 200_000
     """Replay buffer capacity in transitions."""
     learning_starts: int = 1000
-    """Uniform random actions, and no gradient steps, until this many environment steps."""
+    """Uniform random actions until this many environment steps, and gradient steps once the buffer holds more than this many transitions."""
     exploration_noise: float = 0.3
     """Standard deviation of the Gaussian noise added to the actor's action (in episode 1)."""
     noise_decay: float = 0.99
@@ -73,7 +73,33 @@ class Config(RunConfig):
         for name in ("batch_size", "buffer_size", "learning_starts", "hidden_size", "hidden_layers",
                      "policy_delay"):
             require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
+        require(self.learning_starts < self.buffer_size, "learning_starts must be below buffer_size")
 # ANCHOR_END: config
+
+
+# ANCHOR: presets
+# Named sets of Config values beside the report's defaults: `minirl train td3 --preset NAME`.
+PRESETS = {
+    # Our recipe for BipedalWalkerHardcore-v3 (the Hardcore chapter), after the one TD3-FORK
+    # published for it (Wei and Ying 2021, their Hardcore code), without FORK's forward model.
+    # Every reshaping is training-only: the evaluation is the unmodified environment.
+    "hardcore": {
+        "env_id": "BipedalWalkerHardcore-v3",
+        "total_steps": 2_000_000,  # about TD3-FORK's 2.33M steps to solve it; the budget that ends
+        "episodes": 20_000,  # first is the steps one: this only bounds a run of short falls
+        "fall_penalty": -5.0,  # TD3-FORK: a fall costs -5 instead of -100 ...
+        "reward_scale": 5.0,  # ... and every other reward counts five times
+        "keep_successes": 0.2,  # TD3-FORK stores mostly failed episodes; 0.2 is our choice
+        "success_return": 250.0,  # TD3-FORK's line between a failure and a success
+        "exploration_noise": 0.1,  # TD3-FORK's constant noise: the report's decay of 0.99 per
+        "noise_decay": 1.0,  # episode would leave none after the first few hundred episodes
+        "tau": 0.02,  # TD3-FORK
+        "batch_size": 100,  # TD3-FORK (and the TD3 paper)
+        "buffer_size": 1_000_000,
+        "checkpoint_every": 25,  # a 1M-transition checkpoint is 0.2 GB: write it less often
+    },
+}
+# ANCHOR_END: presets
 
 
 # ANCHOR: networks
@@ -159,7 +185,9 @@ def train(config: Config, resume: bool = False):
         critic_target = copy.deepcopy(critic).requires_grad_(False)
         actor_optimizer = adam(actor.parameters(), config.actor_lr)
         critic_optimizer = adam(critic.parameters(), config.critic_lr)
-        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, device=config.device)
+        buffer = ReplayBuffer(obs_dim, act_dim, config.buffer_size, device=config.device,
+                              keep_successes=config.keep_successes,
+                              success_return=config.success_return)
         run.start(extra_metrics=("noise_std",), actor=actor, actor_target=actor_target,
                   critic=critic, critic_target=critic_target, actor_optimizer=actor_optimizer,
                   critic_optimizer=critic_optimizer, buffer=buffer)
@@ -178,18 +206,19 @@ def train(config: Config, resume: bool = False):
                 action = action.clamp(actor.center - actor.scale, actor.center + actor.scale)
                 action = action.cpu().numpy()
                 next_obs, reward, terminated, truncated, _ = env.step(action)
-                buffer.add(obs, action, training_reward(reward, terminated, config.fall_penalty),
+                buffer.add(obs, action, training_reward(reward, terminated, config),
                            next_obs, terminated)
                 obs = next_obs
                 episode_return += float(reward)
                 length += 1
                 done = terminated or truncated
 
-                if run.env_steps >= config.learning_starts:
+                if len(buffer) > config.learning_starts:
                     update_actor = (run.env_steps - config.learning_starts) % config.policy_delay == 0
                     update(buffer, actor, actor_target, critic, critic_target, actor_optimizer,
                            critic_optimizer, config, update_actor)
                 run.count_step()
+            buffer.end_episode(episode_return)  # stores the episode if it was held back
             run.end_episode(episode_return, length, noise_std=noise_std)
         return run.finish(actor)
 # ANCHOR_END: train
