@@ -118,12 +118,15 @@ check-results: $(STAMP)
 	$(BIN)/minirl check-results
 
 # The committed agents of the report's settings, trained on BipedalWalker-v3, evaluated on
-# BipedalWalkerHardcore-v3 (the Hardcore chapter's first table): 100 deterministic episodes each,
-# written to eval-BipedalWalkerHardcore-v3.json beside the run's eval.json. Agents already
+# BipedalWalkerHardcore-v3 (the Hardcore chapter's first table), written to
+# eval-BipedalWalkerHardcore-v3.json beside the run's eval.json. 20 deterministic episodes per
+# agent, not 100: a walker stuck at an obstacle runs all 2000 steps, and 100 episodes of each of
+# the 25 agents would be hours of CPU for a table whose point is that they fail. Agents already
 # evaluated there are skipped, so a cut run of this target goes on where it stopped.
 HARDCORE := BipedalWalkerHardcore-v3
+TRANSFER_EPISODES ?= 20
 TRANSFER_RUNS := $(foreach a,random ddpg td3 sac ppo,$(wildcard results/BipedalWalker-v3/$(a)/seed[0-4]))
 hardcore-transfer: $(STAMP)
 	@for run in $(TRANSFER_RUNS); do \
-	  test -f $$run/eval-$(HARDCORE).json || $(BIN)/minirl evaluate $$run --env $(HARDCORE) || exit $$?; \
+	  test -f $$run/eval-$(HARDCORE).json || $(BIN)/minirl evaluate $$run --env $(HARDCORE) --episodes $(TRANSFER_EPISODES) || exit $$?; \
 	done

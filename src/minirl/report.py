@@ -602,7 +602,8 @@ def plot_training_curves(rows: list[AlgorithmRuns], random_runs: AlgorithmRuns, 
             curves = np.array([_steps_curve(a, xs, window) for a in runs.evaluated])
         mean, low, high = stats.mean_band(curves)
         ax.fill_between(xs, low, high, color=color, alpha=0.18, linewidth=0)
-        ax.plot(xs, mean, color=color, linewidth=2.2, label=f"{label} (MA {window})")
+        ax.plot(xs, mean, color=color, linewidth=2.2, label=f"{label} (MA {window})",
+                linestyle="--" if runs.variant else "-")  # a variant (tuned): dashed, same colour
     if not random_runs.evaluated:
         level = REPORT_TABLE_1["random"][0]
         ax.axhline(level, color=ALGORITHM_COLORS["random"], linestyle=":", linewidth=1.2,
@@ -864,3 +865,113 @@ def tuning_table(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "re
                      "std between agents": means.std(ddof=1) if len(means) > 1 else np.nan,
                      "worst agent": means.min(), "each agent": ", ".join(f"{m:.0f}" for m in means)})
     return pd.DataFrame(rows).set_index("setting") if rows else pd.DataFrame()
+
+
+TUNED = "tuned"  # the variant of the tuned preset's agents on seeds 0-4 (`--preset tuned`)
+
+
+def tuning_groups(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "results") -> list[AlgorithmRuns]:
+    """Every committed tuning setting of `algo` (variants tune-*), in name order."""
+    folders = sorted(run_folder(algo, None, env_id, root).parent.glob(f"{algo}_{TUNING_PREFIX}*"))
+    return [AlgorithmRuns(algo, f.name[len(algo) + 1:], env_id, root) for f in folders]
+
+
+def tuning_cost(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "results") -> dict:
+    """How much tuning lies behind the preset: settings tried, tuning runs, their CPU hours (each
+    run trains on one thread, so its wall time is its CPU time)."""
+    groups = [g for g in tuning_groups(algo, env_id, root) if g.evaluated]
+    agents = [a for g in groups for a in g.evaluated]
+    seconds = sum(float(a.metrics["wall_seconds"].iloc[-1]) for a in agents)
+    return {"settings": len(groups), "runs": len(agents), "cpu_hours": seconds / 3600}
+
+
+def steps_to(agent: Agent, level: float, window: int = 50) -> int | None:
+    """Environment steps until the agent's full `window`-episode moving average first reaches
+    `level` (None: never)."""
+    hit = first_full_window(agent.metrics, level, window)
+    return None if hit is None else int(hit["env_steps"])
+
+
+def tuned_comparison(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "results",
+                     reps: int = stats.INTERVAL_REPS, seed: int = 0, window: int = 50) -> pd.DataFrame:
+    """The report's settings against the tuned preset, both on seeds 0-4: the statistics of
+    Table 1, how many agents pass 200 and 300, and the steps until each agent's moving average
+    first reaches 300."""
+    rows = {}
+    for runs in (AlgorithmRuns(algo, None, env_id, root), AlgorithmRuns(algo, TUNED, env_id, root)):
+        if not runs.evaluated:
+            continue
+        means, n = runs.eval_means, len(runs.evaluated)
+        iqm, low, high = runs.iqm_interval(reps=reps, seed=seed)
+        steps = [steps_to(a, 300, window) for a in runs.evaluated]
+        reached = sorted(s for s in steps if s is not None)
+        rows["report's settings" if runs.variant is None else f"preset {runs.variant!r}"] = {
+            "agents": n,
+            "mean ± std between agents": f"{means.mean():.1f} ± {means.std(ddof=1):.1f}" if n > 1
+            else f"{means[0]:.1f}",
+            "IQM [95% CI]": f"{iqm:.1f} [{low:.1f}, {high:.1f}]",
+            "agents above 200": f"{int((means > 200).sum())} of {n}",
+            "agents above 300": f"{int((means > 300).sum())} of {n}",
+            f"reach MA {window} ≥ 300": f"{len(reached)} of {n}",
+            "median steps to 300": f"{int(np.median(reached)):,}" if reached else "never",
+            "each agent's steps to 300": ", ".join("never" if s is None else f"{s / 1000:.0f}k"
+                                                   for s in steps),
+        }
+    return pd.DataFrame(rows).T
+
+
+@dataclass
+class TuningSection:
+    """What `show_tuning` showed, for the chapter's text."""
+
+    cost: dict
+    report_settings: AlgorithmRuns
+    tuned: AlgorithmRuns
+    text: str
+
+
+def show_tuning(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "results",
+                reps: int = stats.INTERVAL_REPS) -> TuningSection:
+    """The tuned-preset section of an algorithm's chapter: every tuning setting tried (on tuning
+    seeds), then, once they are committed, the tuned preset's five fresh agents against the
+    report's settings, against environment steps, with the statistics of Table 1."""
+    import matplotlib.pyplot as plt
+    from IPython.display import display
+
+    cost = tuning_cost(algo, env_id, root)
+    table = tuning_table(algo, env_id, root)
+    if len(table):
+        display(table.style.format({"mean": "{:.1f}", "std between agents": "{:.1f}",
+                                    "worst agent": "{:.1f}"}, na_rep="–"))
+    base = AlgorithmRuns(algo, None, env_id, root)
+    tuned = AlgorithmRuns(algo, TUNED, env_id, root)
+    from minirl import algorithms
+    from minirl.config import presets
+
+    name = ALGORITHM_NAMES.get(algo, algo)
+    settings, runs = cost["settings"], cost["runs"]
+    text = [f"{settings} setting{' was' if settings == 1 else 's were'} tried on tuning seeds (from "
+            f"{TUNING_SEEDS_FROM} up): {runs} tuning run{'' if runs == 1 else 's'}, "
+            f"{cost['cpu_hours']:.1f} CPU hours of training, every one listed above."]
+    if TUNED not in presets(algorithms.get(algo)):
+        text.append(f"No {name} preset is chosen yet: `{TUNED}` is added to the agent file once a "
+                    "setting has done well on three tuning seeds.")
+        return TuningSection(cost, base, tuned, " ".join(text))
+    if not tuned.evaluated:
+        text.append(f"No agent of the tuned {name} preset is committed yet: it is trained on seeds "
+                    f"0-4 with `make sweep ALGOS={algo} VARIANT={TUNED} SWEEP_ARGS=\"--preset "
+                    f"{TUNED}\"`, and this section then shows them beside the report's settings.")
+        return TuningSection(cost, base, tuned, " ".join(text))
+    random_runs = AlgorithmRuns("random", env_id=env_id, root=root)
+    _, ax = plt.subplots(figsize=(9, 4.2))
+    plot_training_curves([base, tuned], random_runs, x="env_steps", ax=ax)
+    ax.set_title(f"{name}: the report's settings and the tuned preset, seeds 0-4")
+    plt.show()
+    display(tuned_comparison(algo, env_id, root, reps=reps))
+    means = tuned.eval_means
+    text.append(f"The tuned preset's {tuned.describe_agents()} evaluate at {means.mean():.1f} on "
+                f"average (from {means.min():.1f} to {means.max():.1f}), against "
+                f"{base.eval_means.mean():.1f} with the report's settings on the same seeds."
+                if base.evaluated and len(means) > 1 else
+                f"The tuned preset's {tuned.describe_agents()} evaluate at {means.mean():.1f}.")
+    return TuningSection(cost, base, tuned, " ".join(text))
