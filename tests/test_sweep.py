@@ -16,7 +16,7 @@ import torch
 from conftest import read_metrics, without_wall
 from safetensors.torch import load_file
 
-from minirl.sweep import parse_seeds, progress_of
+from minirl.sweep import notebook_overrides, parse_seeds, progress_of
 
 MINIRL = [sys.executable, "-m", "minirl.cli"]
 TINY_OFF_POLICY = ["--env", "Pendulum-v1", "--hidden-size", "16", "--batch-size", "16",
@@ -192,3 +192,19 @@ def test_seed_specs():
 def test_progress_ignores_a_half_written_row():
     text = "episode,env_steps,return,length,wall_seconds\n1,10,-5.0,10,0.5\n2,20,-3.0,10,1.0\n3,2"
     assert progress_of(text) == {"episodes": 2, "env_steps": 20, "ma50": -4.0, "wall": 1.0}
+
+
+def test_every_config_value_reaches_the_run_notebook_as_itself():
+    from papermill.translators import PythonTranslator
+
+    from minirl import ppo
+    from minirl.config import config_from_dict
+
+    values = {"env_id": "Pendulum-v1", "seed": 0, "episodes": 3, "hidden_sizes": (256, 256),
+              "fall_penalty": -10.0, "normalize_obs": False, "learning_rate": 1e-3}
+    source = PythonTranslator.codify({"overrides": notebook_overrides(values)})
+    namespace = {}
+    exec(source, namespace)  # what the notebook's injected parameters cell does
+    config = config_from_dict(ppo.Config, namespace["overrides"])
+    assert config.hidden_sizes == (256, 256) and config.fall_penalty == -10.0
+    assert config.normalize_obs is False and config.learning_rate == 1e-3

@@ -232,6 +232,13 @@ def kernel_manager_in(folder: Path) -> type:
     return KernelManagerInFolder
 
 
+
+def notebook_overrides(values: dict) -> dict:
+    """The run's Config values but its own parameters, as papermill can write them into the run
+    notebook: papermill writes a tuple (PPO's hidden_sizes) as its string, a list as a list."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()
+            if k not in ("env_id", "seed", "episodes", "total_steps")}
+
 def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> dict[str, bytes]:
     """The body of one Ray task: run the notebook on the run's latest files; return its files."""
     import jupytext
@@ -261,8 +268,7 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
     nbformat.write(notebook, source)
     parameters = {"algo": spec.algo, "seed": spec.seed, "env_id": spec.values["env_id"],
                   "episodes": spec.values["episodes"], "total_steps": spec.values.get("total_steps"),
-                  "overrides": {k: v for k, v in spec.values.items()
-                                if k not in ("env_id", "seed", "episodes", "total_steps")},
+                  "overrides": notebook_overrides(spec.values),
                   "run_dir": str(relative), "eval_episodes": spec.eval_episodes,
                   "train": not show_only, "stop_after_episodes": spec.stop_after_episodes}
 
