@@ -3,6 +3,8 @@
 import json
 import shutil
 
+import pytest
+
 from conftest import TINY, run_cli
 
 from minirl import code_identity, rundir
@@ -56,6 +58,23 @@ def test_a_file_that_check_results_verified_counts_as_the_runs_code(tmp_path, mo
     code_identity.record_verified(results, "Pendulum-v1/td3/seed0",
                                   {"file": "td3.py", "sha256": edited, "commit": None})
     assert code_identity.check_runs("td3", [run], results).same
+
+
+def test_a_new_preset_is_not_other_code_but_an_edit_beside_it_is(tmp_path, monkeypatch):
+    results, run = _committed_run(tmp_path)
+    head = code_identity.file_at("HEAD", "td3.py")
+    if head is None or code_identity.sha256(head) != code_identity.working_tree_hash("td3"):
+        pytest.skip("needs git and a td3.py as committed (the run's code is read from HEAD)")
+    package = tmp_path / "package"
+    shutil.copytree(code_identity.PACKAGE, package, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(code_identity, "PACKAGE", package)
+    td3 = package / "td3.py"
+    source = td3.read_text()
+    assert "PRESETS = {\n" in source
+    td3.write_text(source.replace("PRESETS = {\n", 'PRESETS = {\n    "new": {"gamma": 0.9},\n', 1))
+    assert code_identity.check_runs("td3", [run], results).same
+    td3.write_text(td3.read_text().replace(".min(dim=0).values", ".max(dim=0).values", 1))
+    assert not code_identity.check_runs("td3", [run], results).same
 
 
 def test_a_run_without_recorded_code_is_not_called_the_same(tmp_path):
