@@ -4,7 +4,6 @@ import json
 import shutil
 
 import pytest
-
 from conftest import TINY, run_cli
 
 from minirl import code_identity, rundir
