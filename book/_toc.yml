@@ -20,6 +20,10 @@ parts:
     numbered: true
     chapters:
       - file: chapters/07_results
+  - caption: Beyond the report
+    numbered: true
+    chapters:
+      - file: chapters/09_hardcore
   - caption: Appendix
     chapters:
       - file: chapters/08_making_it_fast

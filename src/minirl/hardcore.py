@@ -1,0 +1,723 @@
+"""What the Hardcore chapter shows: the course's obstacles, the standard agents on it, the
+report's baseline and our recipe, each read from committed runs when the page is built.
+
+The chapter (chapters/09_hardcore.md) keeps its reasoning in front of the reader and its
+bookkeeping here: which folders hold which runs, the tables over agents, the sentences that say
+what has been measured and, where nothing has been, the command that measures it.
+
+Three groups of runs live under results/BipedalWalkerHardcore-v3/:
+
+- sac_report-hardcore/seed<N>/  the report's SAC (its Table 4, `sac.PRESETS["report-hardcore"]`),
+  trained as far as the report trained it;
+- td3_hardcore/seed<N>/         our recipe (`td3.PRESETS["hardcore"]`);
+- td3_hardcore-no-<ingredient>/ the recipe with one ingredient turned off (an ablation).
+
+The standard walker's committed agents (results/BipedalWalker-v3/<algo>/seed<N>/) are evaluated on
+Hardcore by `make hardcore-transfer`, into eval-BipedalWalkerHardcore-v3.json beside eval.json.
+"""
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from minirl import rundir, stats
+from minirl.envs import FALL_REWARD, SOLVED_RETURN
+from minirl.report import (
+    ALGORITHM_NAMES,
+    HARDCORE_ENV_ID,
+    REPORT_HARDCORE_SAC,
+    REPORT_HARDCORE_STOPPED_AT,
+    AlgorithmRuns,
+    join_names,
+    load_agents,
+    moving_average,
+    run_folder,
+    seeds_label,
+)
+
+SOLVED = SOLVED_RETURN[HARDCORE_ENV_ID]
+TRANSFER_ALGORITHMS = ("random", "ddpg", "td3", "sac", "ppo")  # the report's agents, Table 1's rows
+TRANSFER_COMMAND = "make hardcore-transfer"
+BASELINE = ("sac", "report-hardcore")  # (algorithm, preset): the report's Table 4
+RECIPE = ("td3", "hardcore")  # (algorithm, preset): our recipe, after TD3-FORK
+RECIPE_SEEDS = "0-2"  # the issue asks for at least three seeds of the recipe
+ABLATION_PREFIX = "hardcore-no-"  # variant hardcore-no-<ingredient>: the recipe without it
+BASELINE_COMMAND = (f"minirl sweep {BASELINE[0]} --preset {BASELINE[1]} --seeds 0 "
+                    f"--episodes {REPORT_HARDCORE_STOPPED_AT}")
+RECIPE_COMMAND = f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --seeds {RECIPE_SEEDS}"
+
+
+@dataclass(frozen=True)
+class PublishedResult:
+    """A result on BipedalWalkerHardcore-v3 published elsewhere: one agent, evaluated
+    deterministically; `std` is over its evaluation episodes, not over agents."""
+
+    algorithm: str
+    mean: float
+    std: float
+    steps: int  # environment steps of training
+    episodes: int  # evaluation episodes behind mean and std
+
+
+# RL Baselines3 Zoo (Raffin 2020), benchmark.md, "Performance of trained agents": one trained
+# agent per row ("not a quantitative benchmark as it corresponds to only one run").
+ZOO_HARDCORE = {
+    "tqc": PublishedResult("TQC", 235.226, 110.569, 2_000_000, 131),
+    "sac": PublishedResult("SAC", 4.423, 103.910, 10_000_000, 88),
+    "td3": PublishedResult("TD3", -98.116, 16.087, 10_000_000, 75),
+}
+ZOO_TARGET = ZOO_HARDCORE["tqc"]  # the issue's target for our recipe's mean over agents
+
+
+# ---------------------------------------------------------------------------------------------
+# The course
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle of a Hardcore course: its kind and where it lies along the course (metres)."""
+
+    kind: str  # "stump", "pit" or "stairs"
+    start: float
+    end: float
+
+
+def course_obstacles(env) -> list[Obstacle]:
+    """The obstacles of the course that `env` (a BipedalWalker) was last reset to, in order.
+
+    The ground is a chain of edges; each obstacle adds static polygons, which is what is read
+    here. Their shapes tell them apart (in units of the terrain's step): a stump is a square
+    block (1 or 2 steps), a pit is bounded by two walls 1 step wide and 4 deep, and a staircase
+    is a row of steps 4 wide and 1 high, each starting where the one before it ends.
+    """
+    from gymnasium.envs.box2d.bipedal_walker import TERRAIN_STEP
+
+    pieces = []
+    for body in env.unwrapped.terrain:
+        vertices = np.asarray(body.fixtures[0].shape.vertices)
+        if len(vertices) != 4:  # an edge of the ground
+            continue
+        width, height = np.ptp(vertices[:, 0]), np.ptp(vertices[:, 1])
+        kind = "pit" if height > 1.5 * width else "stairs" if width > 1.5 * height else "stump"
+        pieces.append((float(vertices[:, 0].min()), float(vertices[:, 0].max()), kind))
+    obstacles, open_pit = [], None
+    for start, end, kind in sorted(pieces):
+        if kind == "pit":  # the first wall opens a pit, the second closes it
+            if open_pit is None:
+                open_pit = start
+            else:
+                obstacles.append(Obstacle("pit", open_pit, end))
+                open_pit = None
+        elif (kind == "stairs" and obstacles and obstacles[-1].kind == "stairs"
+              and abs(obstacles[-1].end - start) < TERRAIN_STEP / 10):
+            obstacles[-1] = Obstacle("stairs", obstacles[-1].start, end)
+        else:
+            obstacles.append(Obstacle(kind, start, end))
+    return obstacles
+
+
+def hull_x(env) -> float:
+    """The walker's position along the course (metres)."""
+    return float(env.unwrapped.hull.position[0])
+
+
+def obstacle_census(env_id: str, seeds) -> pd.DataFrame:
+    """One row per course (reset seed): how many obstacles of each kind it holds, and how far
+    the first one lies ahead of the walker's starting position."""
+    from minirl.envs import make_env
+
+    env = make_env(env_id)
+    rows = []
+    for seed in seeds:
+        env.reset(seed=int(seed))
+        obstacles = course_obstacles(env)
+        kinds = [o.kind for o in obstacles]
+        rows.append({"seed": int(seed), "stumps": kinds.count("stump"), "pits": kinds.count("pit"),
+                     "staircases": kinds.count("stairs"), "obstacles": len(obstacles),
+                     "first obstacle ahead (m)": (obstacles[0].start - hull_x(env)
+                                                  if obstacles else np.nan)})
+    env.close()
+    return pd.DataFrame(rows).set_index("seed")
+
+
+@dataclass
+class Walk:
+    """One episode of a policy, with frames of its start: how it ended and how far it got."""
+
+    frames: list
+    captions: list
+    episode_return: float
+    length: int
+    outcome: str  # "fell", "reached the far end" or "ran out of time"
+    distance: float  # metres from the starting position at the end
+    obstacles: list  # the course's obstacles
+    start: float
+
+    @property
+    def passed(self) -> list[Obstacle]:
+        return [o for o in self.obstacles if o.end <= self.start + self.distance]
+
+    @property
+    def stopped_at(self) -> Obstacle | None:
+        """The first obstacle the walker did not get past (None: it passed them all)."""
+        ahead = [o for o in self.obstacles if o.end > self.start + self.distance]
+        return ahead[0] if ahead else None
+
+
+def walk(policy, env_id: str, reset_seed: int, frame_steps: int, every: int = 2) -> Walk:
+    """Play one whole episode of `policy` from `reset(seed=reset_seed)`, keeping a frame every
+    `every` steps of the first `frame_steps` steps (a stochastic policy draws from torch's
+    global generator, seeded here)."""
+    import torch
+
+    from minirl.envs import make_env
+
+    env = make_env(env_id, render_mode="rgb_array")
+    torch.manual_seed(reset_seed)
+    obs, _ = env.reset(seed=reset_seed)
+    start, obstacles = hull_x(env), course_obstacles(env)
+    frames, captions, total, length = [], [], 0.0, 0
+    while True:
+        obs, reward, terminated, truncated, _ = env.step(policy(obs))
+        total, length = total + float(reward), length + 1
+        if length <= frame_steps and (length - 1) % every == 0:
+            frames.append(env.render())
+            captions.append(f"step {length}, return so far {total:.1f}")
+        if terminated or truncated:
+            break
+    outcome = ("ran out of time" if truncated and not terminated else
+               "fell" if reward == FALL_REWARD else "reached the far end")
+    walked = Walk(frames, captions, total, length, outcome, hull_x(env) - start, obstacles, start)
+    env.close()
+    return walked
+
+
+def best_standard_walker(root: str | Path = "results") -> tuple[str, Path] | None:
+    """(algorithm, run folder) of the committed seed-0 standard-walker agent with the best
+    deterministic evaluation on BipedalWalker-v3, or None when none is committed."""
+    best = None
+    for algo in TRANSFER_ALGORITHMS:
+        if algo == "random":
+            continue
+        runs = AlgorithmRuns(algo, root=root)
+        for agent in runs.evaluated:
+            if agent.seed == 0 and (best is None or agent.eval_mean > best[2]):
+                best = (algo, agent.path, agent.eval_mean)
+    return None if best is None else best[:2]
+
+
+# ---------------------------------------------------------------------------------------------
+# The standard agents on Hardcore
+# ---------------------------------------------------------------------------------------------
+
+
+def transfer_eval(agent_path: Path) -> dict | None:
+    """The agent's evaluation on Hardcore (eval-BipedalWalkerHardcore-v3.json), or None."""
+    file = Path(agent_path) / rundir.eval_file(HARDCORE_ENV_ID)
+    return json.loads(file.read_text()) if file.exists() else None
+
+
+def _mean_std(values) -> str:
+    values = np.asarray(values, dtype=float)
+    if len(values) == 1:
+        return f"{values[0]:.1f} (one agent)"
+    return f"{values.mean():.1f} ± {values.std(ddof=1):.1f}"
+
+
+def _iqm_text(returns: np.ndarray, reps: int, seed: int) -> tuple[str, tuple[float, float, float]]:
+    """IQM of every episode of every agent ([agents, episodes]) and its 95% interval over agents."""
+    iqm, low, high = stats.iqm_interval(returns, reps=reps, seed=seed)
+    if len(returns) == 1:
+        return f"{iqm:.1f} (one agent: no interval)", (iqm, np.nan, np.nan)
+    return f"{iqm:.1f} [{low:.1f}, {high:.1f}]", (iqm, low, high)
+
+
+def transfer_table(root: str | Path = "results", reps: int = stats.INTERVAL_REPS,
+                   seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Each algorithm's committed standard-walker agents evaluated on Hardcore, beside the same
+    agents on the walker they trained on. Returns (the table as shown, the numbers behind it)."""
+    shown, numbers = {}, {}
+    for algo in TRANSFER_ALGORITHMS:
+        agents = load_agents(run_folder(algo, root=root))
+        pairs = [(a, e) for a in agents if (e := transfer_eval(a.path)) is not None]
+        name = ALGORITHM_NAMES[algo]
+        row = {"committed": len(agents), "on Hardcore": len(pairs), "mean": np.nan, "std": np.nan,
+               "iqm": np.nan, "iqm low": np.nan, "iqm high": np.nan, "solved share": np.nan,
+               "standard mean": np.nan, "best": np.nan}
+        if not pairs:
+            shown[name] = {"agents": f"0 of {len(agents)}", "BipedalWalker-v3": "–",
+                           "Hardcore: mean ± std between agents": "not evaluated yet",
+                           "Hardcore: IQM [95% CI]": "–", f"Hardcore episodes ≥ {SOLVED:g}": "–"}
+            numbers[name] = row
+            continue
+        hard = np.array([e["mean"] for _, e in pairs])
+        returns = np.array([e["returns"] for _, e in pairs], dtype=float)
+        standard = [a.eval_mean for a, _ in pairs if a.evaluation is not None]
+        iqm_shown, (iqm, low, high) = _iqm_text(returns, reps, seed)
+        row.update({"mean": hard.mean(), "std": hard.std(ddof=1) if len(hard) > 1 else np.nan,
+                    "iqm": iqm, "iqm low": low, "iqm high": high,
+                    "solved share": float((returns >= SOLVED).mean()),
+                    "standard mean": np.mean(standard) if standard else np.nan, "best": hard.max()})
+        numbers[name] = row
+        shown[name] = {"agents": f"{len(pairs)} of {len(agents)}",
+                       "BipedalWalker-v3": _mean_std(standard) if standard else "–",
+                       "Hardcore: mean ± std between agents": _mean_std(hard),
+                       "Hardcore: IQM [95% CI]": iqm_shown,
+                       f"Hardcore episodes ≥ {SOLVED:g}": f"{100 * row['solved share']:.0f}%"}
+    return (pd.DataFrame(shown).T.rename_axis("algorithm"),
+            pd.DataFrame(numbers).T.rename_axis("algorithm"))
+
+
+def transfer_summary(numbers: pd.DataFrame) -> str:
+    """What the transfer table shows, or which command fills it."""
+    learners = numbers.drop(index="Random", errors="ignore")
+    measured = learners[learners["on Hardcore"] > 0]
+    missing = [name for name, row in numbers.iterrows() if row["on Hardcore"] < row["committed"]]
+    if measured.empty:
+        return ("No standard-walker agent has been evaluated on Hardcore yet, so this table has "
+                f"nothing to show; `{TRANSFER_COMMAND}` evaluates every committed agent over 100 "
+                "deterministic episodes of the Hardcore course.")
+    best = measured["mean"].astype(float).idxmax()
+    text = [f"On Hardcore the best of these algorithms is {best}, whose agents average "
+            f"{measured.loc[best, 'mean']:.1f}, against {measured.loc[best, 'standard mean']:.1f} "
+            "for the same agents on the course they trained on."]
+    drops = (measured["standard mean"] - measured["mean"]).astype(float)
+    text.append(f"Every algorithm loses between {drops.min():.0f} and {drops.max():.0f} points on "
+                "the way from one course to the other." if len(drops) > 1 else
+                f"It loses {drops.iloc[0]:.0f} points on the way from one course to the other.")
+    solved = measured["solved share"].astype(float)
+    text.append(f"{100 * solved.max():.0f}% of {solved.idxmax()}'s Hardcore episodes reach "
+                f"{SOLVED:g}, the most of any algorithm." if solved.max() > 0 else
+                f"Not one of their Hardcore episodes reaches {SOLVED:g}.")
+    if "Random" in numbers.index and numbers.loc["Random", "on Hardcore"] > 0:
+        text.append(f"The random walker scores {numbers.loc['Random', 'mean']:.1f} there.")
+    if missing:
+        text.append(f"Some committed agents of {join_names(missing)} are not evaluated on "
+                    f"Hardcore yet; `{TRANSFER_COMMAND}` adds them.")
+    return " ".join(text)
+
+
+# ---------------------------------------------------------------------------------------------
+# Runs trained on Hardcore: the report's baseline, the recipe, its ablations
+# ---------------------------------------------------------------------------------------------
+
+
+def hardcore_runs(algo: str, variant: str, root: str | Path = "results") -> AlgorithmRuns:
+    return AlgorithmRuns(algo, variant, env_id=HARDCORE_ENV_ID, root=root)
+
+
+def baseline_runs(root: str | Path = "results") -> AlgorithmRuns:
+    return hardcore_runs(*BASELINE, root=root)
+
+
+def recipe_runs(root: str | Path = "results") -> AlgorithmRuns:
+    return hardcore_runs(*RECIPE, root=root)
+
+
+def ablation_runs(root: str | Path = "results") -> list[AlgorithmRuns]:
+    """Every committed ablation of the recipe (variants hardcore-no-*), by name."""
+    parent = run_folder(RECIPE[0], env_id=HARDCORE_ENV_ID, root=root).parent
+    prefix = f"{RECIPE[0]}_{ABLATION_PREFIX}"
+    folders = sorted(f for f in parent.glob(f"{prefix}*") if f.is_dir())
+    groups = [hardcore_runs(RECIPE[0], f.name[len(RECIPE[0]) + 1:], root) for f in folders]
+    return [g for g in groups if g.agents]
+
+
+def wall_hours(agent) -> float:
+    """Wall-clock hours the run trained (resumed runs count every stretch, not the pauses)."""
+    return float(agent.metrics["wall_seconds"].iloc[-1]) / 3600
+
+
+def core_hours(runs: AlgorithmRuns) -> float:
+    """Core-hours behind every run of the group, finished or not: wall time times torch threads
+    (one run per core, one thread each, is how the sweep trains)."""
+    return sum(wall_hours(a) * int(a.config.get("torch_threads", 1)) for a in runs.agents)
+
+
+def runs_table(groups: list[AlgorithmRuns]) -> pd.DataFrame:
+    """One row per run: evaluation, experience, time and the commit that trained it."""
+    rows = []
+    for runs in groups:
+        for a in runs.agents:
+            last = a.metrics.iloc[-1]
+            rows.append({
+                "run": runs.name, "seed": a.seed,
+                "eval mean": a.eval_mean if a.finished else None,
+                "eval std (episodes)": a.evaluation["std"] if a.finished and a.evaluation else None,
+                f"episodes ≥ {SOLVED:g}": (f"{100 * float((a.eval_returns >= SOLVED).mean()):.0f}%"
+                                           if a.finished and a.evaluation else "–"),
+                "training episodes": int(last["episode"]), "env steps": int(last["env_steps"]),
+                "wall hours": wall_hours(a),
+                "commit": (a.provenance.get("git_commit") or "")[:7],
+                "note": "" if a.finished and a.evaluation else
+                        ("still training" if not a.finished else "not evaluated"),
+            })
+    return pd.DataFrame(rows).set_index(["run", "seed"]) if rows else pd.DataFrame()
+
+
+RUNS_TABLE_FORMATS = {"eval mean": "{:.1f}", "eval std (episodes)": "{:.1f}",
+                      "env steps": "{:,.0f}", "wall hours": "{:.1f}"}
+
+
+def group_numbers(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: int = 0) -> dict:
+    """The statistics of one group's evaluated agents, as numbers (NaN where there are none)."""
+    row = {"agents": len(runs.evaluated), "mean": np.nan, "std": np.nan, "iqm": np.nan,
+           "iqm low": np.nan, "iqm high": np.nan, "env steps": np.nan,
+           "core-hours": core_hours(runs)}
+    if runs.evaluated:
+        means = runs.eval_means
+        iqm, low, high = stats.iqm_interval(runs.episode_returns(), reps=reps, seed=seed)
+        several = len(means) > 1  # one agent has no spread between agents and no interval
+        row.update({"mean": means.mean(), "std": means.std(ddof=1) if several else np.nan,
+                    "iqm": iqm, "iqm low": low if several else np.nan,
+                    "iqm high": high if several else np.nan,
+                    "env steps": np.mean([a.metrics["env_steps"].iloc[-1] for a in runs.evaluated])})
+    return row
+
+
+def summary_table(groups: list[AlgorithmRuns], reps: int = stats.INTERVAL_REPS, seed: int = 0,
+                  published: bool = True) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """One row per group over its evaluated agents (mean ± std between agents, IQM with its 95%
+    interval, steps and core-hours), then, with `published`, the report's and the zoo's rows.
+    Returns (the table as shown, the numbers behind our rows)."""
+    shown, numbers = {}, {}
+    for runs in groups:
+        row = group_numbers(runs, reps, seed)
+        numbers[runs.name] = row
+        if not runs.evaluated:
+            shown[runs.name] = {"agents": "0", "mean ± std between agents": "no run committed yet",
+                                "IQM [95% CI]": "–", "env steps per agent": "–",
+                                "core-hours": f"{row['core-hours']:.1f}" if runs.agents else "–"}
+            continue
+        returns = runs.episode_returns()
+        shown[runs.name] = {"agents": f"{row['agents']} ({seeds_label(a.seed for a in runs.evaluated)})",
+                            "mean ± std between agents": _mean_std(runs.eval_means),
+                            "IQM [95% CI]": _iqm_text(returns, reps, seed)[0],
+                            "env steps per agent": f"{row['env steps']:,.0f}",
+                            "core-hours": f"{row['core-hours']:.1f}"}
+    if published:
+        shown["the report's SAC (its Section 6)"] = {
+            "agents": "1", "mean ± std between agents": f"{REPORT_HARDCORE_SAC} (one agent)",
+            "IQM [95% CI]": "–", "env steps per agent": f"{REPORT_HARDCORE_STOPPED_AT} episodes",
+            "core-hours": "–"}
+        for result in ZOO_HARDCORE.values():
+            shown[f"the zoo's {result.algorithm}"] = {
+                "agents": "1", "mean ± std between agents":
+                    f"{result.mean:.1f} (one agent; ± {result.std:.1f} over its episodes)",
+                "IQM [95% CI]": "–", "env steps per agent": f"{result.steps:,}", "core-hours": "–"}
+    return pd.DataFrame(shown).T.rename_axis("agents of"), pd.DataFrame(numbers).T
+
+
+def plot_against_steps(groups: list[AlgorithmRuns], levels: list[tuple[float, str, str]],
+                       window: int = 50, ax=None, title: str | None = None,
+                       mark_episode: int | None = None):
+    """Every run's training return against environment steps: raw (faint) and its `window`-episode
+    moving average, one colour per group; each finished run's evaluation as a diamond at its last
+    step; `levels` are horizontal lines (value, label, line style). With `mark_episode`, a dot
+    where each run's episode of that number ended. Returns the axes, or None without runs."""
+    import matplotlib.pyplot as plt
+    import seaborn as sns
+
+    groups = [g for g in groups if g.agents]
+    if not groups:
+        return None
+    if ax is None:
+        _, ax = plt.subplots(figsize=(10, 4.8))
+    palette, eval_labelled, mark_labelled = sns.color_palette("tab10"), False, False
+    for colour, runs in zip(palette, groups, strict=False):
+        for k, a in enumerate(runs.agents):
+            m = a.metrics
+            label = f"{runs.name}, {runs.describe_agents() if runs.evaluated else 'training'}"
+            ax.plot(m["env_steps"], m["return"], color=colour, alpha=0.12, linewidth=0.5)
+            ax.plot(m["env_steps"], moving_average(m["return"], window), color=colour,
+                    linewidth=1.6, label=f"{label} (MA {window}, each run)" if k == 0 else None)
+            if a.finished and a.evaluation is not None:
+                ax.plot(m["env_steps"].iloc[-1], a.eval_mean, "D", color=colour,
+                        markeredgecolor="black", markersize=6,
+                        label=None if eval_labelled else "each run, evaluated")
+                eval_labelled = True
+            if mark_episode is not None and len(m) >= mark_episode:
+                row = m.iloc[mark_episode - 1]
+                ax.plot(row["env_steps"], moving_average(m["return"], window)[mark_episode - 1],
+                        "o", color="black", markersize=5,
+                        label=None if mark_labelled else f"episode {mark_episode} of each run")
+                mark_labelled = True
+    for value, label, style in levels:
+        ax.axhline(value, color="grey", linestyle=style, linewidth=1, label=label)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("episode return")
+    if title:
+        ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=8)
+    return ax
+
+
+def baseline_summary(runs: AlgorithmRuns) -> str:
+    """Our runs of the report's Hardcore SAC beside its -6.9, or how to make them."""
+    if not runs.agents:
+        return ("No run of the report's Hardcore SAC is committed yet, so its "
+                f"{REPORT_HARDCORE_SAC} has no measured counterpart here; `{BASELINE_COMMAND}` "
+                f"trains one as far as the report did ({REPORT_HARDCORE_STOPPED_AT} episodes) and "
+                "evaluates it over 100 deterministic episodes.")
+    if not runs.evaluated:
+        a = runs.agents[0]
+        return (f"A run of the report's Hardcore SAC is still training: {len(a.metrics)} of its "
+                f"episodes are committed so far. `{BASELINE_COMMAND}` resumes it from its checkpoint.")
+    parts = []
+    for a in runs.evaluated:
+        m = a.metrics
+        parts.append(f"seed {a.seed} trained {len(m)} episodes ({int(m['env_steps'].iloc[-1]):,} "
+                     f"environment steps, {wall_hours(a):.1f} hours) and evaluates at "
+                     f"{a.eval_mean:.1f}, {a.eval_mean - REPORT_HARDCORE_SAC:+.1f} against the "
+                     f"report's {REPORT_HARDCORE_SAC}")
+    text = "Our run of the report's configuration: " + "; ".join(parts) + "."
+    means = runs.eval_means
+    if len(means) > 1:
+        text += f" Over the {len(means)} agents the mean is {means.mean():.1f} ± {means.std(ddof=1):.1f}."
+    solved = sum(float(a.eval_mean) >= SOLVED for a in runs.evaluated)
+    text += (f" {'None' if solved == 0 else solved} of {len(means)} reach{'es' if len(means) == 1 else ''} "
+             f"the solved threshold of {SOLVED:g}.")
+    return text
+
+
+def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
+    """The recipe's measured row against its targets, or how to make it."""
+    if not runs.agents:
+        return (f"No run of the recipe is committed yet; `{RECIPE_COMMAND}` trains its three "
+                "agents (each resumes from its checkpoint when the sweep is cut off and run again).")
+    evaluated = {a.path for a in runs.evaluated}
+    training = [a for a in runs.agents if a.path not in evaluated]
+    text = []
+    if runs.evaluated:
+        row = group_numbers(runs, reps, seed)
+        n = row["agents"]
+        text.append(f"{runs.describe_agents().capitalize()} of the recipe "
+                    f"{'are' if n > 1 else 'is'} evaluated: "
+                    + (f"{row['mean']:.1f} ± {row['std']:.1f} between agents, IQM {row['iqm']:.1f} "
+                       f"with a 95% interval of [{row['iqm low']:.1f}, {row['iqm high']:.1f}]."
+                       if n > 1 else f"{row['mean']:.1f}, IQM {row['iqm']:.1f}."))
+        for target, name in ((ZOO_TARGET.mean, f"the zoo's {ZOO_TARGET.algorithm}"),
+                             (SOLVED, "the solved threshold")):
+            verb = "above" if row["mean"] > target else "below"
+            text.append(f"The mean is {verb} {name} ({target:.1f}), by {abs(row['mean'] - target):.1f}.")
+        text.append(f"{int((runs.eval_means >= SOLVED).sum())} of {n} agents reach {SOLVED:g} on "
+                    "their own.")
+    if training:
+        text.append(f"{len(training)} run{'s are' if len(training) > 1 else ' is'} still training "
+                    f"({seeds_label(a.seed for a in training)}, "
+                    + ", ".join(f"{int(a.metrics['env_steps'].iloc[-1]):,} steps" for a in training)
+                    + f" so far); `{RECIPE_COMMAND}` resumes {'them' if len(training) > 1 else 'it'}.")
+    text.append(f"The runs shown took {core_hours(runs):.1f} core-hours in all.")
+    return " ".join(text)
+
+
+# ---------------------------------------------------------------------------------------------
+# The recipe's ingredients and their ablations
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Ingredient:
+    """One ingredient of the recipe: the Config fields that make it, and its ablation's name."""
+
+    name: str  # the ablation is variant hardcore-no-<name>
+    what: str
+    fields: tuple[str, ...]
+
+    @property
+    def variant(self) -> str:
+        return ABLATION_PREFIX + self.name
+
+
+INGREDIENTS = (
+    Ingredient("reshape", "a fall costs little, every other reward counts more",
+               ("fall_penalty", "reward_scale")),
+    Ingredient("keep", "the buffer keeps mostly the episodes that went wrong",
+               ("keep_successes",)),
+    Ingredient("noise", "constant exploration noise instead of a decaying one",
+               ("exploration_noise", "noise_decay")),
+    Ingredient("updates", "TD3-FORK's target rate, batch and buffer",
+               ("tau", "batch_size", "buffer_size")),
+)
+
+
+def recipe_values() -> dict:
+    """Every Config field of the recipe: the agent's defaults with its preset on top."""
+    import dataclasses
+
+    from minirl import algorithms
+
+    module = algorithms.get(RECIPE[0])
+    config = module.Config(**module.PRESETS[RECIPE[1]])
+    return {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+
+
+def ingredient_off(ingredient: Ingredient) -> dict:
+    """The values that turn `ingredient` off: the agent's defaults (the report's settings); the
+    fall penalty becomes the environment's own -100, since a command line cannot pass None."""
+    from minirl import algorithms
+
+    defaults = algorithms.get(RECIPE[0]).Config()
+    off = {name: getattr(defaults, name) for name in ingredient.fields}
+    if off.get("fall_penalty", 0.0) is None:
+        off["fall_penalty"] = FALL_REWARD
+    return off
+
+
+def _option(value) -> str:
+    """A Config value as a command line takes it: 0.02, 1000000, -5."""
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _shown(value) -> str:
+    """A Config value for the text: 1,000,000 rather than 1000000."""
+    return f"{value:,}" if isinstance(value, int) and abs(value) >= 10_000 else _option(value)
+
+
+def ablation_command(ingredient: Ingredient) -> str:
+    """The sweep that trains the recipe without `ingredient`, into its own variant."""
+    options = " ".join(f"--{name.replace('_', '-')} {_option(value)}"
+                       for name, value in ingredient_off(ingredient).items())
+    return (f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --variant {ingredient.variant} "
+            f"{options} --seeds {RECIPE_SEEDS}")
+
+
+def preset_changes(algo: str, preset: str) -> str:
+    """What a preset changes against the agent's defaults, for the text: "`batch_size` from 128
+    to 256 and ..." (the environment left out)."""
+    from minirl import algorithms
+    from minirl.envs import make_env, space_dims
+
+    module = algorithms.get(algo)
+    defaults = module.Config()
+
+    def default(name):
+        value = getattr(defaults, name)
+        if name == "target_entropy" and value is None:  # SAC's None is minus the action size
+            env = make_env(defaults.env_id)
+            value = float(-space_dims(env)[1])
+            env.close()
+        return "none" if value is None else _shown(value)
+
+    changes = [f"`{name}` from {default(name)} to {_shown(value)}"
+               for name, value in module.PRESETS[preset].items()
+               if name != "env_id" and getattr(defaults, name) != value]
+    return join_names(changes) or "nothing"
+
+
+def ingredients_table() -> pd.DataFrame:
+    """Each ingredient: the recipe's values, the report's (the agent's defaults), its ablation."""
+    recipe = recipe_values()
+    rows = []
+    for ingredient in INGREDIENTS:
+        off = ingredient_off(ingredient)
+        rows.append({"ingredient": ingredient.what,
+                     "recipe": ", ".join(f"{n} = {_shown(recipe[n])}" for n in ingredient.fields),
+                     "report's TD3": ", ".join(f"{n} = {_shown(off[n])}" for n in ingredient.fields),
+                     "ablation (variant)": ingredient.variant})
+    return pd.DataFrame(rows).set_index("ingredient")
+
+
+LOCATION_FIELDS = {"seed", "run_dir", "checkpoint_every", "device", "torch_threads",
+                   "stop_after_episodes", "flush_denormal"}
+
+
+def changes_from_recipe(config: dict) -> dict:
+    """The fields of a run's config that differ from the recipe's, leaving out where and how it
+    ran (seed, folder, threads)."""
+    recipe = recipe_values()
+    changes = {}
+    for name, value in config.items():
+        if name in LOCATION_FIELDS or name not in recipe:
+            continue
+        ours = list(recipe[name]) if isinstance(recipe[name], tuple) else recipe[name]
+        if ours != value:
+            changes[name] = value
+    return changes
+
+
+def ablation_table(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
+                   reps: int = stats.INTERVAL_REPS, seed: int = 0) -> pd.DataFrame:
+    """Each committed ablation against the recipe: what it changes (read from its runs' config),
+    its agents' mean and IQM, the difference of means, and P(recipe > ablation) with its 95%
+    interval over agents."""
+    rows = []
+    for runs in ablations:
+        changes = changes_from_recipe(runs.agents[0].config)
+        row = {"ablation": runs.variant,
+               "changes": ", ".join(f"{k} = {_option(v)}" for k, v in changes.items()) or "nothing",
+               "agents": len(runs.evaluated)}
+        if runs.evaluated:
+            numbers = group_numbers(runs, reps, seed)
+            row["mean ± std between agents"] = _mean_std(runs.eval_means)
+            row["IQM"] = f"{numbers['iqm']:.1f}"
+            if recipe.evaluated:
+                row["recipe − ablation"] = f"{recipe.eval_means.mean() - numbers['mean']:+.1f}"
+                p, low, high = stats.improvement_interval(recipe.eval_means, runs.eval_means,
+                                                          reps=reps, seed=seed)
+                row["P(recipe > ablation) [95% CI]"] = f"{p:.2f} [{low:.2f}, {high:.2f}]"
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("ablation").fillna("–") if rows else pd.DataFrame()
+
+
+def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
+                     reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
+    """Which ingredient mattered, as far as the committed ablations tell, or what is missing."""
+    done = {runs.variant for runs in ablations}
+    missing = [i for i in INGREDIENTS if i.variant not in done]
+    text = []
+    if not recipe.evaluated:
+        text.append("Without an evaluated agent of the recipe there is nothing to compare the "
+                    "ablations with yet.")
+    evaluated = [runs for runs in ablations if runs.evaluated]
+    if recipe.evaluated and evaluated:
+        base = recipe.eval_means.mean()
+        losses = sorted(((base - runs.eval_means.mean(), runs) for runs in evaluated),
+                        key=lambda pair: -pair[0])
+        loss, worst = losses[0]
+        p, low, high = stats.improvement_interval(recipe.eval_means, worst.eval_means, reps=reps,
+                                                  seed=seed)
+        sure = low > 0.5
+        text.append(f"Turning off {worst.variant[len(ABLATION_PREFIX):]} costs the most: the mean "
+                    f"moves by {-loss:+.1f}. "
+                    + ("Even with the agents drawn again, a recipe agent beats an agent of this "
+                       f"ablation more often than not (P = {p:.2f}, interval [{low:.2f}, {high:.2f}])."
+                       if sure else
+                       f"With these few agents that is not a sure difference: P(recipe > ablation) "
+                       f"is {p:.2f} with an interval of [{low:.2f}, {high:.2f}], which reaches "
+                       "down to one half."))
+        if len(losses) > 1:
+            text.append("The others move it by " + join_names(
+                f"{-d:+.1f} ({runs.variant[len(ABLATION_PREFIX):]})" for d, runs in losses[1:]) + ".")
+    if missing:
+        commands = "; ".join(f"without {i.name}, `{ablation_command(i)}`" for i in missing)
+        text.append(("No ablation is committed yet. Each" if not ablations else
+                     f"Not measured yet: {join_names(i.name for i in missing)}. Each")
+                    + " would train the recipe with one ingredient set back to the report's "
+                    "settings, on the recipe's seeds, and set its agents' evaluations beside the "
+                    f"recipe's: {commands}.")
+    return " ".join(text)
+
+
+def code_note(runs: AlgorithmRuns) -> str:
+    """A sentence when the agent file in the working tree may not be the code that trained
+    these runs ("" when it is: the hash each run recorded is the file's)."""
+    from minirl import code_identity
+
+    if not runs.agents:
+        return ""
+    results = runs.folder.parents[1]
+    check = code_identity.check_runs(runs.algo, [a.path for a in runs.agents], results)
+    these = "these runs" if len(runs.agents) > 1 else "this run"
+    if check.differing:
+        return (f"Note: your `src/minirl/{check.file}` is not the code that trained {these} (their "
+                "config.json records the hash of the file that did), so what is shown is theirs, "
+                "not your version's.")
+    if check.unknown:
+        return (f"Note: the code that trained {these} is not recorded, so this page cannot tell "
+                f"whether it is your `src/minirl/{check.file}`.")
+    return ""

@@ -1,0 +1,291 @@
+"""minirl.hardcore: the Hardcore chapter's course, tables and sentences, on fake run folders.
+
+The fake runs are tiny folders in tmp_path with the files a committed run has (config.json,
+metrics.csv, eval.json, a weights file, eval-BipedalWalkerHardcore-v3.json); nothing is trained.
+"""
+
+import dataclasses
+import json
+import shlex
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from minirl import algorithms, code_identity, hardcore, random_agent, rundir, sweep
+from minirl.envs import FALL_REWARD, make_env, training_reward
+from minirl.report import HARDCORE_ENV_ID, REPORT_HARDCORE_STOPPED_AT
+
+ROOT = Path(__file__).resolve().parents[1]
+STANDARD = "BipedalWalker-v3"
+
+
+def fake_run(folder: Path, algo: str, seed: int, eval_mean: float | None, config: dict | None = None,
+             episodes: int = 60, steps_per_episode: int = 500, hours: float = 1.0, threads: int = 1,
+             hardcore_mean: float | None = None, finished: bool = True, code: str | None = "tree"):
+    """One fake run in folder/seed<seed>: a rising training curve, an evaluation of 100 episodes
+    around `eval_mean` (none when None), a weights file when `finished`, and with
+    `hardcore_mean` an evaluation on Hardcore. `code`: "tree" records the working tree's agent
+    file, None records nothing, anything else is recorded as the file's hash."""
+    module = algorithms.get(algo)
+    values = {**dataclasses.asdict(module.Config()), **(config or {}), "seed": seed,
+              "torch_threads": threads}
+    run = folder / f"seed{seed}"
+    run.mkdir(parents=True)
+    name = code_identity.agent_file(algo)
+    recorded = {} if code is None else {
+        name: code_identity.working_tree_hash(algo) if code == "tree" else code}
+    record = {"algo": algo, "config": json.loads(json.dumps(values)),
+              "provenance": {"git_commit": "0123456789abcdef", "code": recorded}}
+    (run / rundir.CONFIG).write_text(json.dumps(record))
+    episode = np.arange(1, episodes + 1)
+    pd.DataFrame({"episode": episode, "env_steps": episode * steps_per_episode,
+                  "return": np.linspace(-110, 0 if eval_mean is None else eval_mean, episodes),
+                  "length": steps_per_episode,
+                  "wall_seconds": episode / episodes * hours * 3600}).to_csv(run / rundir.METRICS,
+                                                                           index=False)
+    rng = np.random.default_rng(seed)
+    for mean, file in ((eval_mean, rundir.EVAL), (hardcore_mean, rundir.eval_file(HARDCORE_ENV_ID))):
+        if mean is not None:
+            returns = mean + rng.normal(0, 5, 100)
+            returns += mean - returns.mean()  # exactly `mean`, so tests can check it
+            (run / file).write_text(json.dumps({"episodes": 100, "returns": returns.tolist(),
+                                                "mean": float(returns.mean()),
+                                                "std": float(returns.std())}))
+    if finished:
+        (run / rundir.WEIGHTS).write_bytes(b"not read by these tests")
+    return run
+
+
+def recipe_config(**changes) -> dict:
+    return {**algorithms.get("td3").PRESETS["hardcore"], **changes}
+
+
+def fake_results(root: Path) -> Path:
+    """A results folder with every kind of run the chapter reads (used by the chapter test)."""
+    for k, algo in enumerate(hardcore.TRANSFER_ALGORITHMS):
+        for seed in range(3):
+            fake_run(root / STANDARD / algo, algo, seed, eval_mean=50.0 * k + seed,
+                     hardcore_mean=-100.0 + 20 * k + seed if seed < 2 else None)
+    hard = root / HARDCORE_ENV_ID
+    fake_run(hard / "sac_report-hardcore", "sac", 0, eval_mean=-20.0, episodes=REPORT_HARDCORE_STOPPED_AT,
+             config={**algorithms.get("sac").PRESETS["report-hardcore"],
+                     "episodes": REPORT_HARDCORE_STOPPED_AT}, hours=5.0)
+    for seed, mean in enumerate((250.0, 280.0, 310.0)):
+        fake_run(hard / "td3_hardcore", "td3", seed, eval_mean=mean, config=recipe_config(),
+                 steps_per_episode=1000, hours=6.0)
+    fake_run(hard / "td3_hardcore", "td3", 3, eval_mean=None, config=recipe_config(),
+             finished=False, hours=2.0)
+    for seed, mean in enumerate((100.0, 120.0, 90.0)):
+        fake_run(hard / "td3_hardcore-no-keep", "td3", seed, eval_mean=mean,
+                 config=recipe_config(keep_successes=1.0), hours=6.0)
+    return root
+
+
+# --- the course -------------------------------------------------------------------------------
+
+
+def test_obstacles_are_read_back_as_the_generator_builds_them():
+    from gymnasium.envs.box2d.bipedal_walker import TERRAIN_STEP
+
+    env = make_env(HARDCORE_ENV_ID)
+    kinds = set()
+    for seed in range(1000, 1010):
+        env.reset(seed=seed)
+        obstacles = hardcore.course_obstacles(env)
+        polygons = sum(len(b.fixtures[0].shape.vertices) == 4 for b in env.unwrapped.terrain)
+        stairs = [o for o in obstacles if o.kind == "stairs"]
+        steps = [(o.end - o.start) / (4 * TERRAIN_STEP) for o in stairs]  # each step is 4 wide
+        assert all(round(n) in (3, 4) and abs(n - round(n)) < 1e-3 for n in steps)
+        # a stump is one polygon, a pit two walls, a staircase one polygon per step
+        assert polygons == (sum(o.kind == "stump" for o in obstacles)
+                            + 2 * sum(o.kind == "pit" for o in obstacles) + round(sum(steps)))
+        assert all(a.end < b.start for a, b in zip(obstacles, obstacles[1:], strict=False))
+        assert obstacles[0].start > hardcore.hull_x(env)
+        kinds |= {o.kind for o in obstacles}
+    assert kinds == {"stump", "pit", "stairs"}
+    env.close()
+    census = hardcore.obstacle_census(STANDARD, range(3))
+    assert (census["obstacles"] == 0).all() and census["first obstacle ahead (m)"].isna().all()
+
+
+def random_policy():
+    """The random walker's policy, its generator started afresh."""
+    env = make_env(HARDCORE_ENV_ID)
+    policy = random_agent.load_policy(random_agent.Config(), {}, env)
+    env.close()
+    return policy
+
+
+def test_a_walk_says_how_it_ended_and_where():
+    walked = hardcore.walk(random_policy(), HARDCORE_ENV_ID, 1000, frame_steps=9, every=2)
+    assert len(walked.frames) == len(walked.captions) == min(5, (walked.length + 1) // 2)
+    assert walked.frames[0].shape == (400, 600, 3)
+    assert walked.outcome in ("fell", "ran out of time")  # the random walker never finishes
+    if walked.outcome == "fell":
+        assert walked.episode_return < FALL_REWARD + 50
+    assert walked.passed == [] and walked.stopped_at == walked.obstacles[0]
+    again = hardcore.walk(random_policy(), HARDCORE_ENV_ID, 1000, frame_steps=0)  # no frames,
+    # the same episode: rendering leaves the physics alone
+    assert (again.length, again.episode_return) == (walked.length, walked.episode_return)
+    assert again.frames == []
+
+
+def test_the_best_standard_walker_is_the_best_committed_seed_0(tmp_path):
+    assert hardcore.best_standard_walker(tmp_path) is None
+    fake_run(tmp_path / STANDARD / "td3", "td3", 0, eval_mean=200.0)
+    fake_run(tmp_path / STANDARD / "sac", "sac", 0, eval_mean=250.0)
+    fake_run(tmp_path / STANDARD / "sac", "sac", 1, eval_mean=320.0)  # not seed 0
+    fake_run(tmp_path / STANDARD / "ppo", "ppo", 0, eval_mean=300.0, finished=False)
+    algo, path = hardcore.best_standard_walker(tmp_path)
+    assert (algo, path.name) == ("sac", "seed0")
+
+
+# --- the standard agents on Hardcore ----------------------------------------------------------
+
+
+def test_the_transfer_table_reads_each_agents_hardcore_evaluation(tmp_path):
+    shown, numbers = hardcore.transfer_table(tmp_path, reps=200)
+    assert (shown["Hardcore: mean ± std between agents"] == "not evaluated yet").all()
+    assert "make hardcore-transfer" in hardcore.transfer_summary(numbers)
+    for seed, (standard, hard) in enumerate([(300.0, -50.0), (280.0, 350.0), (260.0, None)]):
+        fake_run(tmp_path / STANDARD / "td3", "td3", seed, eval_mean=standard, hardcore_mean=hard)
+    shown, numbers = hardcore.transfer_table(tmp_path, reps=200)
+    assert shown.loc["TD3", "agents"] == "2 of 3"
+    assert numbers.loc["TD3", "mean"] == pytest.approx(150.0)
+    assert numbers.loc["TD3", "std"] == pytest.approx(np.std([-50.0, 350.0], ddof=1))
+    assert numbers.loc["TD3", "standard mean"] == pytest.approx(290.0)  # the same two agents
+    assert numbers.loc["TD3", "solved share"] == pytest.approx(0.5, abs=0.05)
+    assert numbers.loc["TD3", "iqm low"] <= numbers.loc["TD3", "iqm"] <= numbers.loc["TD3", "iqm high"]
+    text = hardcore.transfer_summary(numbers)
+    assert "TD3" in text and "150.0" in text and "290.0" in text
+    assert "not evaluated on Hardcore yet" in text  # seed 2
+
+
+# --- runs on Hardcore -------------------------------------------------------------------------
+
+
+def test_without_runs_every_sentence_gives_the_command(tmp_path):
+    baseline, recipe = hardcore.baseline_runs(tmp_path), hardcore.recipe_runs(tmp_path)
+    assert hardcore.BASELINE_COMMAND in hardcore.baseline_summary(baseline)
+    assert hardcore.RECIPE_COMMAND in hardcore.recipe_summary(recipe)
+    ablation = hardcore.ablation_summary(recipe, hardcore.ablation_runs(tmp_path))
+    assert all(hardcore.ablation_command(i) in ablation for i in hardcore.INGREDIENTS)
+    assert hardcore.plot_against_steps([baseline, recipe], []) is None
+    shown, _ = hardcore.summary_table([recipe, baseline], reps=100)
+    assert shown.loc["TD3 (hardcore)", "mean ± std between agents"] == "no run committed yet"
+    assert hardcore.runs_table([recipe, baseline]).empty
+
+
+def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
+    root = fake_results(tmp_path)
+    recipe = hardcore.recipe_runs(root)
+    numbers = hardcore.group_numbers(recipe, reps=500)
+    assert numbers["agents"] == 3  # seed 3 is still training
+    assert numbers["mean"] == pytest.approx(280.0)
+    assert numbers["std"] == pytest.approx(30.0)
+    assert numbers["iqm low"] <= numbers["iqm"] <= numbers["iqm high"]
+    assert numbers["core-hours"] == pytest.approx(3 * 6.0 + 2.0)  # every run, finished or not
+    text = hardcore.recipe_summary(recipe, reps=500)
+    assert "280.0 ± 30.0" in text and "above the zoo's TQC" in text
+    assert "below the solved threshold" in text and "1 of 3 agents reach 300" in text
+    assert "still training" in text and hardcore.RECIPE_COMMAND in text
+    table = hardcore.runs_table([recipe])
+    assert table.loc[("TD3 (hardcore)", 3), "note"] == "still training"
+    assert table.loc[("TD3 (hardcore)", 0), "env steps"] == 60 * 1000
+    baseline = hardcore.baseline_summary(hardcore.baseline_runs(root))
+    assert f"{REPORT_HARDCORE_STOPPED_AT} episodes" in baseline and "-13.1 against" in baseline
+
+
+def test_ablations_are_found_by_name_and_set_against_the_recipe(tmp_path):
+    root = fake_results(tmp_path)
+    recipe, ablations = hardcore.recipe_runs(root), hardcore.ablation_runs(root)
+    assert [a.variant for a in ablations] == ["hardcore-no-keep"]
+    assert hardcore.changes_from_recipe(ablations[0].agents[0].config) == {"keep_successes": 1.0}
+    table = hardcore.ablation_table(recipe, ablations, reps=500)
+    assert table.loc["hardcore-no-keep", "recipe − ablation"] == "+176.7"
+    assert table.loc["hardcore-no-keep", "P(recipe > ablation) [95% CI]"].startswith("1.00")
+    text = hardcore.ablation_summary(recipe, ablations, reps=500)
+    assert text.startswith("Turning off keep costs the most")
+    assert "hardcore-no-keep" not in text.split("Not measured yet")[1]
+    assert hardcore.ablation_command(hardcore.INGREDIENTS[0]) in text
+
+
+@pytest.mark.parametrize("ingredient", hardcore.INGREDIENTS, ids=lambda i: i.name)
+def test_each_ablation_command_turns_off_exactly_its_ingredient(ingredient):
+    argv = shlex.split(hardcore.ablation_command(ingredient))[2:]
+    args = sweep._sweep_parser([argv[0]]).parse_args(argv[1:])
+    options = {k: v for k, v in vars(args).items()
+               if v is not None and k not in ("seeds", "variant", "preset", "results",
+                                              "eval_episodes", "report_every")}
+    specs = sweep.build_specs([argv[0]], sweep.parse_seeds(args.seeds), options, args.variant, 100,
+                              preset=args.preset)
+    assert len(specs) == 3 and specs[0].key == f"{HARDCORE_ENV_ID}/td3_{ingredient.variant}/seed0"
+    config = dataclasses.asdict(specs[0].config())
+    changed = hardcore.changes_from_recipe(config)
+    assert set(changed) == set(ingredient.fields)
+    report_td3 = algorithms.get("td3").Config()
+    for name, value in changed.items():
+        if name == "fall_penalty":  # -100 is the environment's own fall: the default's None
+            fell = training_reward(FALL_REWARD, True, specs[0].config())
+            assert fell == FALL_REWARD and training_reward(0.5, False, specs[0].config()) == 0.5
+        else:
+            assert value == getattr(report_td3, name)
+
+
+def test_the_baseline_and_recipe_commands_fill_the_folders_the_chapter_reads():
+    for command, runs in ((hardcore.BASELINE_COMMAND, hardcore.baseline_runs()),
+                          (hardcore.RECIPE_COMMAND, hardcore.recipe_runs())):
+        argv = shlex.split(command)[2:]
+        args = sweep._sweep_parser([argv[0]]).parse_args(argv[1:])
+        options = {"episodes": str(args.episodes)} if args.episodes is not None else {}
+        specs = sweep.build_specs([argv[0]], sweep.parse_seeds(args.seeds), options,
+                                  args.variant or args.preset, 100, preset=args.preset)
+        assert {s.key.rsplit("/", 1)[0] for s in specs} == {
+            runs.folder.relative_to(runs.folder.parents[1]).as_posix()}
+    assert specs[0].config().total_steps == 2_000_000 and len(specs) == 3
+    baseline = sweep.build_specs(["sac"], [0], {"episodes": str(REPORT_HARDCORE_STOPPED_AT)},
+                                 "report-hardcore", 100, preset="report-hardcore")[0].config()
+    assert baseline.episodes == REPORT_HARDCORE_STOPPED_AT and baseline.actor_lr == 3e-5
+
+
+def test_the_texts_name_what_the_presets_change():
+    text = hardcore.preset_changes("sac", "report-hardcore")
+    assert "`actor_lr` from 0.0003 to 3e-05" in text
+    assert "`target_entropy` from -4 to -3" in text  # SAC's None is minus the 4 joints
+    assert "`buffer_size` from 200,000 to 1,000,000" in text and "env_id" not in text
+    table = hardcore.ingredients_table()
+    assert table.loc[hardcore.INGREDIENTS[1].what, "recipe"] == "keep_successes = 0.2"
+    assert table.loc[hardcore.INGREDIENTS[1].what, "report's TD3"] == "keep_successes = 1"
+
+
+def test_a_note_appears_when_the_agent_file_did_not_train_the_runs(tmp_path):
+    folder = tmp_path / HARDCORE_ENV_ID / "td3_hardcore"
+    fake_run(folder, "td3", 0, eval_mean=1.0, config=recipe_config())
+    assert hardcore.code_note(hardcore.recipe_runs(tmp_path)) == ""
+    fake_run(folder, "td3", 1, eval_mean=1.0, config=recipe_config(), code="0" * 64)
+    assert "is not the code that trained these runs" in hardcore.code_note(hardcore.recipe_runs(tmp_path))
+    other = tmp_path / "other"
+    fake_run(other / HARDCORE_ENV_ID / "td3_hardcore", "td3", 0, eval_mean=1.0, code=None)
+    assert "is not recorded" in hardcore.code_note(hardcore.recipe_runs(other))
+
+
+@pytest.mark.slow
+def test_the_chapter_runs_on_fake_results(tmp_path):
+    """The chapter with every kind of run committed (nbval covers the state without runs)."""
+    import nbformat
+    from nbclient import NotebookClient
+    from papermill.parameterize import parameterize_notebook
+    from prepare_chapters import prepare
+
+    # the chapter with its fast parameters (as nbval runs it), then pointed at the fake results
+    notebook = nbformat.read(prepare(ROOT / "chapters" / "09_hardcore.md", tmp_path), as_version=4)
+    notebook = parameterize_notebook(notebook, {"results_root": str(fake_results(tmp_path / "results"))})
+    NotebookClient(notebook, timeout=600, kernel_name="python3",
+                   resources={"metadata": {"path": str(ROOT)}}).execute()
+    outputs = json.dumps([cell.get("outputs", []) for cell in notebook.cells])
+    assert "Traceback" not in outputs
+    assert "280.0 ± 30.0" in outputs  # the recipe's row, in its sentence and in the closing note
+    assert "Turning off keep costs the most" in outputs
+    assert "no run committed yet" not in outputs
