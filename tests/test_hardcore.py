@@ -188,14 +188,15 @@ def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
     assert numbers["iqm low"] <= numbers["iqm"] <= numbers["iqm high"]
     assert numbers["core-hours"] == pytest.approx(3 * 6.0 + 2.0)  # every run, finished or not
     text = hardcore.recipe_summary(recipe, reps=500)
-    assert "280.0 ± 30.0" in text and "above the zoo's TQC" in text
-    assert "below the solved threshold" in text and "1 of 3 agents reach 300" in text
+    assert "280.0 ± 30.0" in text and "above the zoo's TQC (235.2), by 44.8" in text
+    assert "below the solved threshold (300), by 20.0" in text and "1 of 3 agents reach 300" in text
     assert "still training" in text and hardcore.RECIPE_COMMAND in text
     table = hardcore.runs_table([recipe])
     assert table.loc[("TD3 (hardcore)", 3), "note"] == "still training"
     assert table.loc[("TD3 (hardcore)", 0), "env steps"] == 60 * 1000
     baseline = hardcore.baseline_summary(hardcore.baseline_runs(root))
     assert f"{REPORT_HARDCORE_STOPPED_AT} episodes" in baseline and "-13.1 against" in baseline
+    assert "It does not reach the solved threshold" in baseline
 
 
 def test_ablations_are_found_by_name_and_set_against_the_recipe(tmp_path):
@@ -207,7 +208,8 @@ def test_ablations_are_found_by_name_and_set_against_the_recipe(tmp_path):
     assert table.loc["hardcore-no-keep", "recipe − ablation"] == "+176.7"
     assert table.loc["hardcore-no-keep", "P(recipe > ablation) [95% CI]"].startswith("1.00")
     text = hardcore.ablation_summary(recipe, ablations, reps=500)
-    assert text.startswith("Turning off keep costs the most")
+    assert text.startswith("Turning off keep (the buffer keeps mostly the episodes that went "
+                           "wrong) moves the mean by -176.7.")
     assert "hardcore-no-keep" not in text.split("Not measured yet")[1]
     assert hardcore.ablation_command(hardcore.INGREDIENTS[0]) in text
 
@@ -279,13 +281,16 @@ def test_the_chapter_runs_on_fake_results(tmp_path):
     from papermill.parameterize import parameterize_notebook
     from prepare_chapters import prepare
 
-    # the chapter with its fast parameters (as nbval runs it), then pointed at the fake results
+    # the chapter with its fast parameters (as nbval runs it), pointed at the fake results; a
+    # second injection replaces the first, so it carries the fast parameters too
+    fast = json.loads((ROOT / "tests" / "chapter_parameters" / "09_hardcore.json").read_text())
     notebook = nbformat.read(prepare(ROOT / "chapters" / "09_hardcore.md", tmp_path), as_version=4)
-    notebook = parameterize_notebook(notebook, {"results_root": str(fake_results(tmp_path / "results"))})
+    results = fake_results(tmp_path / "results")
+    notebook = parameterize_notebook(notebook, {**fast, "results_root": str(results)})
     NotebookClient(notebook, timeout=600, kernel_name="python3",
                    resources={"metadata": {"path": str(ROOT)}}).execute()
-    outputs = json.dumps([cell.get("outputs", []) for cell in notebook.cells])
+    outputs = json.dumps([cell.get("outputs", []) for cell in notebook.cells], ensure_ascii=False)
     assert "Traceback" not in outputs
     assert "280.0 ± 30.0" in outputs  # the recipe's row, in its sentence and in the closing note
-    assert "Turning off keep costs the most" in outputs
+    assert "Turning off keep (" in outputs
     assert "no run committed yet" not in outputs

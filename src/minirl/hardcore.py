@@ -426,7 +426,7 @@ def plot_against_steps(groups: list[AlgorithmRuns], levels: list[tuple[float, st
     if not groups:
         return None
     if ax is None:
-        _, ax = plt.subplots(figsize=(10, 4.8))
+        _, ax = plt.subplots(figsize=(11, 4.4))
     palette, eval_labelled, mark_labelled = sns.color_palette("tab10"), False, False
     for colour, runs in zip(palette, groups, strict=False):
         for k, a in enumerate(runs.agents):
@@ -448,11 +448,15 @@ def plot_against_steps(groups: list[AlgorithmRuns], levels: list[tuple[float, st
                 mark_labelled = True
     for value, label, style in levels:
         ax.axhline(value, color="grey", linestyle=style, linewidth=1, label=label)
+    from matplotlib.ticker import FuncFormatter
+
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if x else "0"))
     ax.set_xlabel("environment steps")
     ax.set_ylabel("episode return")
     if title:
         ax.set_title(title)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=8)  # beside the curves
+    ax.figure.tight_layout()
     return ax
 
 
@@ -479,8 +483,10 @@ def baseline_summary(runs: AlgorithmRuns) -> str:
     if len(means) > 1:
         text += f" Over the {len(means)} agents the mean is {means.mean():.1f} ± {means.std(ddof=1):.1f}."
     solved = sum(float(a.eval_mean) >= SOLVED for a in runs.evaluated)
-    text += (f" {'None' if solved == 0 else solved} of {len(means)} reach{'es' if len(means) == 1 else ''} "
-             f"the solved threshold of {SOLVED:g}.")
+    if len(means) == 1:
+        text += f" It {'reaches' if solved else 'does not reach'} the solved threshold of {SOLVED:g}."
+    else:
+        text += f" {solved} of {len(means)} reach the solved threshold of {SOLVED:g}."
     return text
 
 
@@ -500,10 +506,10 @@ def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: i
                     + (f"{row['mean']:.1f} ± {row['std']:.1f} between agents, IQM {row['iqm']:.1f} "
                        f"with a 95% interval of [{row['iqm low']:.1f}, {row['iqm high']:.1f}]."
                        if n > 1 else f"{row['mean']:.1f}, IQM {row['iqm']:.1f}."))
-        for target, name in ((ZOO_TARGET.mean, f"the zoo's {ZOO_TARGET.algorithm}"),
-                             (SOLVED, "the solved threshold")):
+        for target, name in ((ZOO_TARGET.mean, f"the zoo's {ZOO_TARGET.algorithm} ({ZOO_TARGET.mean:.1f})"),
+                             (SOLVED, f"the solved threshold ({SOLVED:g})")):
             verb = "above" if row["mean"] > target else "below"
-            text.append(f"The mean is {verb} {name} ({target:.1f}), by {abs(row['mean'] - target):.1f}.")
+            text.append(f"The mean is {verb} {name}, by {abs(row['mean'] - target):.1f}.")
         text.append(f"{int((runs.eval_means >= SOLVED).sum())} of {n} agents reach {SOLVED:g} on "
                     "their own.")
     if training:
@@ -511,7 +517,7 @@ def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: i
                     f"({seeds_label(a.seed for a in training)}, "
                     + ", ".join(f"{int(a.metrics['env_steps'].iloc[-1]):,} steps" for a in training)
                     + f" so far); `{RECIPE_COMMAND}` resumes {'them' if len(training) > 1 else 'it'}.")
-    text.append(f"The runs shown took {core_hours(runs):.1f} core-hours in all.")
+    text.append(f"The recipe's runs took {core_hours(runs):.1f} core-hours in all.")
     return " ".join(text)
 
 
@@ -664,13 +670,21 @@ def ablation_table(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     return pd.DataFrame(rows).set_index("ablation").fillna("–") if rows else pd.DataFrame()
 
 
+def _ingredient_text(variant: str) -> str:
+    """"keep (the buffer keeps mostly ...)" for variant hardcore-no-keep; its bare name for an
+    ablation of something INGREDIENTS does not list."""
+    name = variant[len(ABLATION_PREFIX):]
+    known = {i.name: i.what for i in INGREDIENTS}
+    return f"{name} ({known[name]})" if name in known else name
+
+
 def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                      reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
     """Which ingredient mattered, as far as the committed ablations tell, or what is missing."""
     done = {runs.variant for runs in ablations}
     missing = [i for i in INGREDIENTS if i.variant not in done]
     text = []
-    if not recipe.evaluated:
+    if ablations and not recipe.evaluated:
         text.append("Without an evaluated agent of the recipe there is nothing to compare the "
                     "ablations with yet.")
     evaluated = [runs for runs in ablations if runs.evaluated]
@@ -681,12 +695,12 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
         loss, worst = losses[0]
         p, low, high = stats.improvement_interval(recipe.eval_means, worst.eval_means, reps=reps,
                                                   seed=seed)
-        sure = low > 0.5
-        text.append(f"Turning off {worst.variant[len(ABLATION_PREFIX):]} costs the most: the mean "
-                    f"moves by {-loss:+.1f}. "
+        text.append(f"Turning off {_ingredient_text(worst.variant)} "
+                    + ("costs the most: it moves" if len(losses) > 1 else "moves")
+                    + f" the mean by {-loss:+.1f}. "
                     + ("Even with the agents drawn again, a recipe agent beats an agent of this "
                        f"ablation more often than not (P = {p:.2f}, interval [{low:.2f}, {high:.2f}])."
-                       if sure else
+                       if low > 0.5 else
                        f"With these few agents that is not a sure difference: P(recipe > ablation) "
                        f"is {p:.2f} with an interval of [{low:.2f}, {high:.2f}], which reaches "
                        "down to one half."))
