@@ -126,8 +126,8 @@ def hull_x(env) -> float:
 
 
 def obstacle_census(env_id: str, seeds) -> pd.DataFrame:
-    """One row per course (reset seed): how many obstacles of each kind it holds, and how far
-    the first one lies ahead of the walker's starting position."""
+    """One row per course (reset seed): how many obstacles of each kind it holds, how far apart
+    they start on average, and how far the first one lies ahead of the walker's start."""
     from minirl.envs import make_env
 
     env = make_env(env_id)
@@ -138,6 +138,8 @@ def obstacle_census(env_id: str, seeds) -> pd.DataFrame:
         kinds = [o.kind for o in obstacles]
         rows.append({"seed": int(seed), "stumps": kinds.count("stump"), "pits": kinds.count("pit"),
                      "staircases": kinds.count("stairs"), "obstacles": len(obstacles),
+                     "mean spacing (m)": (np.diff([o.start for o in obstacles]).mean()
+                                          if len(obstacles) > 1 else np.nan),
                      "first obstacle ahead (m)": (obstacles[0].start - hull_x(env)
                                                   if obstacles else np.nan)})
     env.close()
