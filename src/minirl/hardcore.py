@@ -280,9 +280,9 @@ def transfer_summary(numbers: pd.DataFrame) -> str:
     measured = learners[learners["on Hardcore"] > 0]
     missing = [name for name, row in numbers.iterrows() if row["on Hardcore"] < row["committed"]]
     if measured.empty:
-        return ("No standard-walker agent has been evaluated on Hardcore yet, so this table has "
-                f"nothing to show; `{TRANSFER_COMMAND}` evaluates every committed agent over 100 "
-                "deterministic episodes of the Hardcore course.")
+        return ("No standard-walker agent has been evaluated on Hardcore yet; "
+                f"`{TRANSFER_COMMAND}` evaluates every committed agent over 100 deterministic "
+                "episodes of the Hardcore course.")
     best = measured["mean"].astype(float).idxmax()
     text = [f"On Hardcore the best of these algorithms is {best}, whose agents average "
             f"{measured.loc[best, 'mean']:.1f}, against {measured.loc[best, 'standard mean']:.1f} "
