@@ -849,9 +849,7 @@ def config_changes(algo: str, config: dict) -> dict:
 def tuning_table(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "results") -> pd.DataFrame:
     """Every committed tuning setting of `algo`: what it changes, on which seeds, and how its
     agents evaluated; the report's settings on the committed seeds 0-4 come first, for reference."""
-    folders = sorted(run_folder(algo, None, env_id, root).parent.glob(f"{algo}_{TUNING_PREFIX}*"))
-    groups = [AlgorithmRuns(algo, env_id=env_id, root=root)]
-    groups += [AlgorithmRuns(algo, f.name[len(algo) + 1:], env_id, root) for f in folders]
+    groups = [AlgorithmRuns(algo, env_id=env_id, root=root), *tuning_groups(algo, env_id, root)]
     rows = []
     for runs in groups:
         if not runs.evaluated:
@@ -938,6 +936,9 @@ def show_tuning(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "res
     import matplotlib.pyplot as plt
     from IPython.display import display
 
+    from minirl import algorithms
+    from minirl.config import presets
+
     cost = tuning_cost(algo, env_id, root)
     table = tuning_table(algo, env_id, root)
     if len(table):
@@ -945,9 +946,6 @@ def show_tuning(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "res
                                     "worst agent": "{:.1f}"}, na_rep="–"))
     base = AlgorithmRuns(algo, None, env_id, root)
     tuned = AlgorithmRuns(algo, TUNED, env_id, root)
-    from minirl import algorithms
-    from minirl.config import presets
-
     name = ALGORITHM_NAMES.get(algo, algo)
     settings, runs = cost["settings"], cost["runs"]
     text = [f"{settings} setting{' was' if settings == 1 else 's were'} tried on tuning seeds (from "
