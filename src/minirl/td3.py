@@ -80,6 +80,12 @@ class Config(RunConfig):
 # ANCHOR: presets
 # Named sets of Config values beside the report's defaults: `minirl train td3 --preset NAME`.
 PRESETS = {
+    # Chosen on tuning seeds 100-102 (variant tune-fp10-g98; the TD3 chapter lists every setting
+    # tried), then trained on seeds 0-4. Budget and evaluation stay the report's.
+    "tuned": {
+        "fall_penalty": -10.0,  # training only: a fall costs -10, not -100 (ours; NPFL122's advice)
+        "gamma": 0.98,  # the RL Baselines3 Zoo's TD3 for BipedalWalker-v3
+    },
     # Our recipe for BipedalWalkerHardcore-v3 (the Hardcore chapter), after the one TD3-FORK
     # published for it (Wei and Ying 2021, their Hardcore code), without FORK's forward model.
     # Every reshaping is training-only: the evaluation is the unmodified environment.
