@@ -95,9 +95,8 @@ results: $(STAMP)
 	  s = c['sphinx']['config']; s['suppress_warnings'] = s.get('suppress_warnings', []) + ['ref.doc', 'ref.ref', 'myst.xref_missing']; \
 	  c['sphinx']['local_extensions'] = {k: '$(CURDIR)/book/' + v for k, v in c['sphinx'].get('local_extensions', {}).items()}; \
 	  yaml.safe_dump(c, open('$(RESULTS_BOOK)/_config.yml', 'w'), allow_unicode=True)"
-	$(BIN)/jupyter-book build book --toc $(CURDIR)/$(RESULTS_BOOK)/_toc.yml \
-	  --config $(CURDIR)/$(RESULTS_BOOK)/_config.yml --path-output $(CURDIR)/$(RESULTS_BOOK) \
-	  --warningiserror --keep-going --quiet
+	$(BIN)/python book/build.py book --log build/results-book.log --toc $(CURDIR)/$(RESULTS_BOOK)/_toc.yml \
+	  --config $(CURDIR)/$(RESULTS_BOOK)/_config.yml --path-output $(CURDIR)/$(RESULTS_BOOK) --all
 	@echo "results part: $(RESULTS_BOOK)/_build/html/chapters/07_results.html"
 
 lint: $(STAMP)

@@ -7,7 +7,10 @@ ran. When the build fails, it prints the whole log except the kernels' "running 
 encryption" warnings, so that errors and tracebacks show in full. Its exit status is Jupyter
 Book's.
 
-    python book/build.py [BOOK_DIR]
+    python book/build.py [BOOK_DIR] [--log FILE] [JUPYTER_BOOK_OPTION ...]
+
+Options after BOOK_DIR other than --log go to `jupyter-book build` as they are (`make results`
+passes its --toc, --config and --path-output this way).
 """
 
 import os
@@ -34,13 +37,13 @@ def cached_seconds(cache_dir: Path, record_id: int) -> float | None:
         return None
 
 
-def chapter_line(line: str, book: Path) -> str | None:
+def chapter_line(line: str, book: Path, output: Path) -> str | None:
     """The one summary line for myst-nb's message `line`, or None when it is not about a notebook."""
     if match := RAN.match(line):
         seconds = float(match["seconds"])
         return f"book: {name(match['path'], book):32s} ran     {seconds:6.1f} s"
     if match := CACHED.match(line):
-        seconds = cached_seconds(book / "_build" / ".jupyter_cache", int(match["id"]))
+        seconds = cached_seconds(output / "_build" / ".jupyter_cache", int(match["id"]))
         took = f"{seconds:6.1f} s when it ran" if seconds is not None else ""
         return f"book: {name(match['path'], book):32s} cached  {took}"
     return None
@@ -55,10 +58,16 @@ def name(path: str, book: Path) -> str:
 
 def main(argv: list[str]) -> int:
     book = Path(argv[0] if argv else "book")
+    options = list(argv[1:])
     log_path = Path("build") / "book.log"
+    if "--log" in options:
+        at = options.index("--log")
+        log_path = Path(options[at + 1])
+        del options[at:at + 2]
+    output = Path(options[options.index("--path-output") + 1]) if "--path-output" in options else book
     log_path.parent.mkdir(parents=True, exist_ok=True)
     jupyter_book = Path(sys.executable).parent / "jupyter-book"
-    command = [str(jupyter_book), "build", str(book), "--warningiserror", "--keep-going"]
+    command = [str(jupyter_book), "build", str(book), "--warningiserror", "--keep-going", *options]
     start = time.monotonic()
     lines = []
     with open(log_path, "w") as log, subprocess.Popen(
@@ -67,7 +76,7 @@ def main(argv: list[str]) -> int:
         for line in build.stdout:
             log.write(line)
             lines.append(line)
-            if summary := chapter_line(line.strip(), book):
+            if summary := chapter_line(line.strip(), book, output):
                 print(summary, flush=True)
     seconds = time.monotonic() - start
     if build.returncode != 0:
@@ -75,7 +84,7 @@ def main(argv: list[str]) -> int:
         print(f"book: FAILED (exit status {build.returncode}) after {seconds:.0f} s; "
               f"the whole output is in {log_path}")
         return build.returncode
-    print(f"book: built {book}/_build/html in {seconds:.0f} s (the whole output is in {log_path})")
+    print(f"book: built {output}/_build/html in {seconds:.0f} s (the whole output is in {log_path})")
     return 0
 
 
