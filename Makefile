@@ -33,7 +33,14 @@ help:
 
 venv: $(STAMP)
 
+# A .venv that is a symbolic link is another checkout's (a git worktree sharing it): it is left
+# as it is, so that a worktree never reinstalls the shared minirl from its own sources.
 $(STAMP): environment.txt pyproject.toml
+	@if [ -L $(VENV) ]; then echo "make: $(VENV) is a link to a shared environment; not reinstalling it"; exit 0; fi; \
+	$(MAKE) --no-print-directory install-venv
+
+.PHONY: install-venv
+install-venv:
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r environment.txt
