@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -125,6 +126,66 @@ def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
         # The tensors, not the bytes: safetensors writes its metadata in no fixed order.
         ours, theirs = (load_file(str(f / "policy.safetensors")) for f in (folder, reference))
         assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below `pid` (from /proc: Ray's workers are its grandchildren)."""
+    children = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = [], [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.append(child)
+            todo.append(child)
+    return found
+
+
+def test_a_run_stopped_by_sigterm_keeps_the_checkpoint_of_the_signal_and_resumes_exactly(tmp_path):
+    # No periodic checkpoint after the first, and no periodic send to the driver: all the results
+    # can hold of the episodes trained is the checkpoint the run writes when SIGTERM reaches its
+    # kernel (as a scheduler would send it), sent when the task ends.
+    episodes, options = 30, ["--checkpoint-every", "1000", *TINY_OFF_POLICY]
+    # The tasks' scratch folders, found through TMPDIR; short, since Ray's sockets go there too.
+    results, scratch = tmp_path / "results", Path(tempfile.mkdtemp(prefix="sw", dir="/tmp"))
+    cmd = [*MINIRL, "sweep", "td3", "--seeds", "0", "--episodes", str(episodes), *options,
+           "--results", str(results), "--eval-episodes", "2"]
+    process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               start_new_session=True, env={**os.environ, "TMPDIR": str(scratch),
+                                    "MINIRL_SWEEP_SYNC_SECONDS": "3600"})
+    try:
+        deadline, kernel = time.monotonic() + 240, None
+        while time.monotonic() < deadline and process.poll() is None:
+            trained = list(scratch.glob("minirl-sweep-*/results/Pendulum-v1/td3/seed0/metrics.csv"))
+            if trained and len(read_metrics(trained[0].parent)) >= 3:
+                kernel = next(pid for pid in _descendants(process.pid)
+                              if b"ipykernel" in Path(f"/proc/{pid}/cmdline").read_bytes())
+                os.kill(kernel, signal.SIGTERM)
+                break
+            time.sleep(0.2)
+        assert kernel is not None, "the run did not get going in time"
+        out, _ = process.communicate(timeout=240)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+        shutil.rmtree(scratch, ignore_errors=True)
+    assert process.returncode == 1 and "stopped (resumable)" in out, out
+    folder = results / "Pendulum-v1" / "td3" / "seed0"
+    assert len(read_metrics(folder)) >= 3, "the signal's checkpoint did not reach the results"
+    assert not (folder / "policy.safetensors").exists()
+
+    resumed = sweep(results, "td3", "--seeds", "0", "--episodes", str(episodes), *options)
+    assert "resuming at episode" in resumed.stdout
+    reference = tmp_path / "reference"
+    subprocess.run([*MINIRL, "train", "td3", "--seed", "0", "--episodes", str(episodes), *options,
+                    "--run-dir", str(reference)], check=True, capture_output=True)
+    assert without_wall(read_metrics(folder)) == without_wall(read_metrics(reference))
+    ours, theirs = (load_file(str(f / "policy.safetensors")) for f in (folder, reference))
+    assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
 
 
 def _free_port() -> int:

@@ -52,7 +52,9 @@ LOCATION_FIELDS = ("run_dir", "checkpoint_every", "torch_threads", "device", "st
 # A Ray resource, one unit per run at a time; `ray start --resources '{"minirl_run": N}'` gives
 # a cluster node N of them (without it, a run asks for one CPU only).
 RUN_SLOT = "minirl_run"
-SYNC_SECONDS = 5.0  # how often a task looks for a new checkpoint to send to the store
+# How often a task looks for a new checkpoint to send to the store (the environment variable
+# MINIRL_SWEEP_SYNC_SECONDS overrides it, for tests that need the last send alone).
+SYNC_SECONDS = 5.0
 
 log = logging.getLogger("minirl")
 
@@ -273,25 +275,31 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
                   "train": not show_only, "stop_after_episodes": spec.stop_after_episodes}
 
     stop = threading.Event()
+    sent = {"stamp": None}
+
+    def send_checkpoint():
+        """Send the run's files to the store if a new checkpoint is on disk (and its progress in
+        any case); returns the store's reply, for a caller that must wait for it."""
+        checkpoint = folder / rundir.CHECKPOINT
+        try:
+            stamp = checkpoint.stat().st_mtime_ns
+            if stamp != sent["stamp"]:
+                # Checkpoint first, metrics after: metrics.csv then has at least its rows.
+                data = {rundir.CHECKPOINT: checkpoint.read_bytes(),
+                        **read_files(folder, (rundir.METRICS, rundir.CONFIG))}
+                sent["stamp"] = stamp
+            else:
+                data = {}
+            metrics = (folder / rundir.METRICS).read_text()
+        except OSError:
+            return None
+        return store.update.remote(spec.key, data, {**progress_of(metrics), "resumed_at": resumed_at,
+                                                    "host": socket.gethostname()})
 
     def send_checkpoints():  # to the store, whenever a new checkpoint is on disk
-        last = None
-        while not stop.wait(SYNC_SECONDS):
-            checkpoint = folder / rundir.CHECKPOINT
-            try:
-                stamp = checkpoint.stat().st_mtime_ns
-                if stamp != last:
-                    # Checkpoint first, metrics after: metrics.csv then has at least its rows.
-                    data = {rundir.CHECKPOINT: checkpoint.read_bytes(),
-                            **read_files(folder, (rundir.METRICS, rundir.CONFIG))}
-                    last = stamp
-                else:
-                    data = {}
-                metrics = (folder / rundir.METRICS).read_text()
-            except OSError:
-                continue
-            store.update.remote(spec.key, data, {**progress_of(metrics), "resumed_at": resumed_at,
-                                                 "host": socket.gethostname()})
+        every = float(os.environ.get("MINIRL_SWEEP_SYNC_SECONDS", SYNC_SECONDS))
+        while not stop.wait(every):
+            send_checkpoint()
 
     watcher = threading.Thread(target=send_checkpoints, daemon=True)
     store.update.remote(spec.key, {}, {"episodes": resumed_at, "started": True,
@@ -307,17 +315,33 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
                                    kernel_manager_class=kernel_manager_in(work))
         return read_files(folder, (NOTEBOOK,) if show_only else RUN_FILES)
     except papermill.PapermillExecutionError as exc:
+        if exc.ename == "SystemExit" and exc.evalue in INTERRUPTED_STATUSES:
+            # Ctrl-C or SIGTERM reached the kernel: the run saved its last consistent point.
+            raise RunInterrupted(f"{spec.name}: stopped by a signal (exit status {exc.evalue}); "
+                                 "the same sweep command resumes it from its checkpoint") from None
         raise RunFailed(f"{spec.name}: {exc.ename}: {first_line(Exception(exc.evalue))}") from None
     finally:
         stop.set()
         if watcher.is_alive():
             watcher.join()
+        if not show_only:  # the checkpoint a stop signal wrote, before the folder goes
+            reply = send_checkpoint()
+            if reply is not None:
+                ray.get(reply)
         # Everything worth keeping is in the store (checkpoints) or returned (the final files).
         shutil.rmtree(work, ignore_errors=True)
 
 
 class RunFailed(Exception):
     """A run's notebook raised (a diverged run, a bad config): not worth retrying."""
+
+
+class RunInterrupted(RunFailed):
+    """A stop signal (Ctrl-C, SIGTERM) ended the run at a checkpoint: a person asked for it, so it
+    is not retried; the next sweep resumes it."""
+
+
+INTERRUPTED_STATUSES = ("130", "143")  # the exit statuses of `minirl train` after SIGINT, SIGTERM
 
 
 # --- the driver -----------------------------------------------------------------------------------
@@ -414,8 +438,10 @@ def run_sweep(specs: list[RunSpec], results: Path, address: str | None = None,
     reporter.say("sweep finished")
     _print_summary(summary, out)
     failed = [row for row in summary if row["status"].startswith("failed")]
-    if failed:
-        raise SweepFailed(f"{len(failed)} of {len(summary)} runs failed")
+    stopped = [row for row in summary if row["status"].startswith("stopped")]
+    if failed or stopped:
+        raise SweepFailed(", ".join(f"{len(rows)} of {len(summary)} runs {what}" for rows, what in
+                                    ((failed, "failed"), (stopped, "stopped")) if rows))
     return summary
 
 
@@ -457,6 +483,10 @@ def _run_on_ray(ray, todo, states, results, reporter, sweep_command) -> list[dic
                 files = ray.get(future)
             except Exception as exc:  # the task's error, after its retries
                 cause = getattr(exc, "cause", None) or exc
+                if isinstance(cause, RunInterrupted):
+                    reporter.say(f"stopped {first_line(cause)}")
+                    summary.append(_summary_row(spec, results, "stopped (resumable)", None))
+                    continue
                 reporter.say(f"FAILED {spec.name}: {first_line(cause)}")
                 summary.append(_summary_row(spec, results, f"failed: {first_line(cause)}", None))
                 continue
