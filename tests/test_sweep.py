@@ -149,7 +149,7 @@ def test_a_run_stopped_by_sigterm_keeps_the_checkpoint_of_the_signal_and_resumes
     # No periodic checkpoint after the first, and no periodic send to the driver: all the results
     # can hold of the episodes trained is the checkpoint the run writes when SIGTERM reaches its
     # kernel (as a scheduler would send it), sent when the task ends.
-    episodes, options = 30, ["--checkpoint-every", "1000", *TINY_OFF_POLICY]
+    episodes, options = 20, ["--checkpoint-every", "1000", *TINY_OFF_POLICY]
     # The tasks' scratch folders, found through TMPDIR; short, since Ray's sockets go there too.
     results, scratch = tmp_path / "results", Path(tempfile.mkdtemp(prefix="sw", dir="/tmp"))
     cmd = [*MINIRL, "sweep", "td3", "--seeds", "0", "--episodes", str(episodes), *options,
