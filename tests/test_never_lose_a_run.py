@@ -361,3 +361,20 @@ def test_a_full_disk_during_a_checkpoint_keeps_the_last_one(finished, capsys, mo
     assert "Traceback" not in "\n".join(err)
     assert (finished / rundir.CHECKPOINT).read_bytes() == before
     assert not list(finished.glob(".*.tmp"))
+
+
+def test_a_run_that_appears_between_the_check_and_the_lock_is_not_overwritten(tmp_path):
+    """The run directory is checked when a run is set up, but locked only when it starts; a run
+    written (and finished) by another process in between must not be overwritten by a fresh one."""
+    from minirl import td3
+    from minirl.errors import UserError
+    from minirl.training import TrainingRun
+
+    run = tmp_path / "run"
+    config = td3.Config(env_id="Pendulum-v1", episodes=1, run_dir=str(run))
+    late = TrainingRun("td3", config)  # checks: no run there yet
+    assert run_cli(*train_cmd("td3", run, 1)[3:]) == 0  # another process writes a whole run
+    before = snapshot(run)
+    with pytest.raises(UserError, match="already holds a run"), late:
+        late.start(actor=torch.nn.Linear(1, 1))
+    assert snapshot(run) == before

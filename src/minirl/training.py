@@ -193,6 +193,7 @@ class TrainingRun:
         created = not self.dir.path.exists()
         try:
             self._take_lock()
+            self._check_run_dir()  # again: another process may have written a run since __init__
             columns = [*rundir.METRIC_COLUMNS, *extra_metrics]
             if self.resume:
                 record = self._resume()
