@@ -21,7 +21,11 @@ from minirl.checkpoint import load_state, save_state, tensors_digest
 
 MINIRL = [sys.executable, "-m", "minirl.cli"]
 AGENTS = ["random", "ddpg", "td3", "sac", "ppo"]
-EPISODES = {"random": 60, "ddpg": 6, "td3": 6, "sac": 6, "ppo": 30}
+# Kills per agent in the kill loop: 3 in `make test`; MINIRL_KILLS=20 reruns it at the size of
+# issue 19's table (the runs then last at least two episodes per kill).
+KILLS = int(os.environ.get("MINIRL_KILLS", 3))
+EPISODES = {algo: max(episodes, 2 * KILLS)
+            for algo, episodes in {"random": 60, "ddpg": 6, "td3": 6, "sac": 6, "ppo": 30}.items()}
 
 
 def train_cmd(algo, run_dir, episodes, *extra):
@@ -46,7 +50,6 @@ def references(tmp_path_factory):
 
 
 # --- the kill loop ---------------------------------------------------------------------------
-KILLS = 3
 
 
 @pytest.mark.parametrize("algo", AGENTS)
@@ -58,7 +61,7 @@ def test_sigkill_at_random_moments_then_resume_ends_identical(algo, references, 
     kills, attempts = 0, 0
     while not (run / rundir.WEIGHTS).exists():
         attempts += 1
-        assert attempts < 40, "the run never finished"
+        assert attempts < 3 * KILLS + 30, "the run never finished"
         started = (run / rundir.CONFIG).exists()
         process = subprocess.Popen(cmd + (["--resume"] if started else []),
                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -81,6 +84,7 @@ def test_sigkill_at_random_moments_then_resume_ends_identical(algo, references, 
             "a run directory without a checkpoint"
     assert kills >= 1, "no kill landed mid-run"
     same_run(run, references / algo)
+    print(f"kill loop, {algo}: {kills} kills landed mid-run, {attempts} starts, ended identical")
 
 
 # --- signals ---------------------------------------------------------------------------------
