@@ -971,5 +971,6 @@ def show_tuning(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "res
                 f"average (from {means.min():.1f} to {means.max():.1f}), against "
                 f"{base.eval_means.mean():.1f} with the report's settings on the same seeds."
                 if base.evaluated and len(means) > 1 else
-                f"The tuned preset's {tuned.describe_agents()} evaluate at {means.mean():.1f}.")
+                f"The tuned preset's {tuned.describe_agents()} "
+                f"{'evaluates' if len(means) == 1 else 'evaluate'} at {means.mean():.1f}.")
     return TuningSection(cost, base, tuned, " ".join(text))
