@@ -67,9 +67,10 @@ def test_sigkill_at_random_moments_then_resume_ends_identical(algo, references, 
                                    stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if kills < KILLS:
             # A random moment by the run's own progress, so that it lands mid-run on a fast
-            # machine too: after a random number of further episodes, a little way into the next.
+            # machine too: after a random number of further episodes, a little way into the next,
+            # never so far on that the episodes left cannot take the kills left.
             done = len(read_metrics(run)) if (run / rundir.METRICS).exists() else 0
-            target = rng.randint(done + 1, done + max(1, (EPISODES[algo] - done) // 3))
+            target = rng.randint(done + 1, done + max(1, (EPISODES[algo] - done) // (KILLS - kills)))
             wait_for_rows(run, target, process, timeout=300)
             time.sleep(rng.uniform(0.0, 0.05))
             if process.poll() is None:
