@@ -6,10 +6,13 @@
 code, so a chapter that reads committed runs (its front matter says `minirl: {reads: results}`)
 would keep showing the runs it saw when it last ran, however many runs were committed since.
 This script keeps a fingerprint of the run files under results/ beside the cache and, when it
-changes, removes those chapters from the cache, so that the build runs them again.
+changes, removes those chapters from the cache and marks their sources as modified (their
+modification time), so that Sphinx reads them again and the build runs them again: without the
+second step, Sphinx would keep the pages of unchanged sources as they were.
 """
 
 import hashlib
+import os
 import sys
 from pathlib import Path
 
@@ -48,6 +51,8 @@ def main() -> None:
         stale = [record for record in cache.list_cache_records() if Path(record.uri).name in names]
         for record in stale:
             cache.remove_cache(record.pk)
+        for name in names:  # Sphinx re-reads a source whose modification time is newer
+            os.utime(ROOT / "chapters" / name)
         if stale:
             print(f"results/ changed: {', '.join(sorted(names))} will run again", file=sys.stderr)
     FINGERPRINT.parent.mkdir(parents=True, exist_ok=True)
