@@ -27,7 +27,8 @@ RUN_FILES = ("*.json", "*.csv", "*.safetensors")  # what a chapter may read of a
 def fingerprint(results: Path) -> str:
     """A hash of the names and contents of every run file under `results`."""
     digest = hashlib.sha256()
-    files = sorted({f for pattern in RUN_FILES for f in results.rglob(pattern) if f.is_file()})
+    files = sorted({f for pattern in RUN_FILES for f in results.rglob(pattern)
+                    if f.is_file() and not f.name.startswith("checkpoint")})  # no chapter reads those
     for file in files:
         digest.update(str(file.relative_to(results)).encode())
         digest.update(hashlib.sha256(file.read_bytes()).digest())
