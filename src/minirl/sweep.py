@@ -275,19 +275,20 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
                   "train": not show_only, "stop_after_episodes": spec.stop_after_episodes}
 
     stop = threading.Event()
-    sent = {"stamp": None}
+    sent_stamp = None  # the modification time of the checkpoint last sent
 
     def send_checkpoint():
         """Send the run's files to the store if a new checkpoint is on disk (and its progress in
         any case); returns the store's reply, for a caller that must wait for it."""
+        nonlocal sent_stamp
         checkpoint = folder / rundir.CHECKPOINT
         try:
             stamp = checkpoint.stat().st_mtime_ns
-            if stamp != sent["stamp"]:
+            if stamp != sent_stamp:
                 # Checkpoint first, metrics after: metrics.csv then has at least its rows.
                 data = {rundir.CHECKPOINT: checkpoint.read_bytes(),
                         **read_files(folder, (rundir.METRICS, rundir.CONFIG))}
-                sent["stamp"] = stamp
+                sent_stamp = stamp
             else:
                 data = {}
             metrics = (folder / rundir.METRICS).read_text()
@@ -307,12 +308,14 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
                                        "notebook_only": show_only})
     if not show_only:
         watcher.start()
+    finished = False
     try:
         # start_timeout: on a machine busy with other runs a kernel can take minutes to start.
         papermill.execute_notebook(str(source), str(folder / NOTEBOOK), parameters=parameters,
                                    cwd=str(work), kernel_name="python3", progress_bar=False,
                                    log_output=False, start_timeout=600,
                                    kernel_manager_class=kernel_manager_in(work))
+        finished = True
         return read_files(folder, (NOTEBOOK,) if show_only else RUN_FILES)
     except papermill.PapermillExecutionError as exc:
         if exc.ename == "SystemExit" and exc.evalue in INTERRUPTED_STATUSES:
@@ -324,7 +327,8 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
         stop.set()
         if watcher.is_alive():
             watcher.join()
-        if not show_only:  # the checkpoint a stop signal wrote, before the folder goes
+        if not show_only and not finished:  # e.g. the checkpoint a stop signal wrote
+            # (a finished run returns all its files: sending its checkpoint too would copy it twice)
             reply = send_checkpoint()
             if reply is not None:
                 ray.get(reply)
