@@ -84,3 +84,17 @@ def test_a_preset_sets_its_values_and_options_beside_it_win():
     config = config_from_dict(sac.Config, values)
     assert config.env_id == "BipedalWalkerHardcore-v3" and config.buffer_size == 1_000_000
     assert config.target_entropy == -3.0 and config.actor_lr == 1e-4
+
+
+@pytest.mark.parametrize("algo", list(algorithms.MODULES))
+def test_every_preset_names_real_fields_and_makes_a_valid_config(algo):
+    from minirl.config import config_from_dict, preset_values, presets
+
+    module = algorithms.get(algo)
+    field_names = {f.name for f in dataclasses.fields(module.Config)}
+    for name in presets(module):
+        values = preset_values(module, name)
+        assert set(values) <= field_names, f"{algo} preset {name!r}: {set(values) - field_names}"
+        config = config_from_dict(module.Config, values)  # __post_init__ checks every value
+        for field, value in values.items():
+            assert getattr(config, field) == (tuple(value) if isinstance(value, list) else value)

@@ -88,6 +88,21 @@ class Config(RunConfig):
 # ANCHOR_END: config
 
 
+# ANCHOR: presets
+# Named sets of Config values beside the report's defaults: `minirl train ppo --preset NAME`.
+PRESETS = {
+    # Chosen on tuning seeds 100-102 as the setting of the best mean (variant tune-fp10-noanneal,
+    # 265.0; the fall penalty alone: 261.8, within the noise of three seeds), then trained on
+    # seeds 0-4. The PPO chapter lists all seven settings tried. Budget and evaluation stay the
+    # report's.
+    "tuned": {
+        "fall_penalty": -10.0,  # training only: a fall costs -10, not -100 (ours; NPFL122's advice)
+        "anneal_lr": False,  # the rate stays 3e-4 to the last episode instead of decaying to 0 (ours)
+    },
+}
+# ANCHOR_END: presets
+
+
 # ANCHOR: networks
 def _mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int, out_gain: float, orthogonal: bool):
     sizes, layers = [in_dim, *hidden, out_dim], []
