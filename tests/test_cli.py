@@ -62,6 +62,25 @@ def test_resume_can_extend_the_budget(tmp_path):
     assert [int(r["episode"]) for r in read_metrics(run)] == [1, 2, 3, 4]
 
 
+def test_a_run_from_before_a_field_existed_resumes_with_the_field_at_its_default(tmp_path, capsys):
+    import json
+
+    from minirl import random_agent
+    from minirl.config import config_differences
+
+    run = tmp_path / "run"
+    assert run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "2", "--run-dir", run) == 0
+    record = json.loads((run / "config.json").read_text())
+    del record["config"]["reward_scale"]  # as written by the code before reward_scale was added
+    (run / "config.json").write_text(json.dumps(record))
+    assert run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "3", "--run-dir", run,
+                   "--resume") == 0, capsys.readouterr().err
+    assert [int(r["episode"]) for r in read_metrics(run)] == [1, 2, 3]
+    # ... but only at its default: the old run did not scale its rewards
+    new = {**record["config"], "reward_scale": 5.0}
+    assert config_differences(record["config"], new, random_agent.Config) == ["reward_scale"]
+
+
 @pytest.mark.parametrize("algo", list(algorithms.MODULES))
 def test_every_config_field_is_documented_and_settable(algo, capsys):
     config_cls = algorithms.get(algo).Config

@@ -154,8 +154,17 @@ def config_from_dict(cls: type, values: dict) -> RunConfig:
     return cls(**values)
 
 
-def config_differences(old: dict, new: dict) -> list[str]:
-    """The fields, other than the budget ones, on which two config dicts disagree."""
+def config_differences(old: dict, new: dict, config_cls: type | None = None) -> list[str]:
+    """The fields, other than the budget ones, on which two config dicts disagree.
+
+    With `config_cls`, a field that `old` lacks counts as having its default there: `old` was
+    written before the field existed, and a field is only ever added with a default that keeps
+    the behaviour the code had without it (reward_scale 1.0, for example).
+    """
+    if config_cls is not None:
+        defaults = {f.name: f.default for f in dataclasses.fields(config_cls)
+                    if f.default is not dataclasses.MISSING}
+        old = {**{k: v for k, v in defaults.items() if k not in old}, **old}
     old, new = json.loads(json.dumps(old)), json.loads(json.dumps(new))  # tuples become lists
     keys = (set(old) | set(new)) - RESUMABLE_FIELDS
     return sorted(k for k in keys if old.get(k) != new.get(k))

@@ -124,7 +124,7 @@ class TrainingRun:
         old = self.dir.read_config(allow_module_env=":" in self.config.env_id)
         if old["algo"] != self.algo:
             raise UserError(f"{self.dir.path} holds a {old['algo']} run, not {self.algo}")
-        changed = config_differences(old["config"], dataclasses.asdict(self.config))
+        changed = config_differences(old["config"], dataclasses.asdict(self.config), type(self.config))
         if changed:
             details = ", ".join(f"{k}: {old['config'].get(k)!r} -> {getattr(self.config, k, None)!r}"
                                 for k in changed)
