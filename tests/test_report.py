@@ -89,3 +89,21 @@ def test_probability_of_improvement_pairs_neighbouring_rows(tmp_path):
     table = report.improvement_table(report.table_1_runs(root=tmp_path), reps=200)
     assert list(zip(table["X"], table["Y"], strict=True)) == [("DDPG", "Random")]
     assert 0.0 <= table["95% CI low"].iloc[0] <= table["P(X > Y)"].iloc[0] <= table["95% CI high"].iloc[0]
+
+
+def test_change_effects_compare_each_change_with_the_last_measured_setting(tmp_path):
+    env = "Pendulum-v1"
+    for variant, seeds in ((None, (0, 1)), ("tune-a", (100, 101)), ("tune-a-c", (100,))):
+        for seed in seeds:
+            train_random(report.run_folder("random", variant, env, tmp_path), seed)
+    mean = {v: report.AlgorithmRuns("random", v, env, tmp_path).eval_means.mean()
+            for v in (None, "tune-a", "tune-a-c")}
+    lines = report.change_effects("random", [("tune-a", "change a"), ("tune-a-b", "change b"),
+                                             ("tune-a-c", "change c")], env, tmp_path).splitlines()
+    assert lines[0].startswith("- **change a** (`tune-a`, seeds 100-101): ")
+    assert f"{mean['tune-a'] - mean[None]:+.1f} against the report's settings" in lines[0]
+    assert "std between its agents" in lines[0]
+    assert lines[1] == "- **change b** (`tune-a-b`): no agent committed yet."
+    # b is missing, so c is compared with a; one agent has no spread
+    assert f"{mean['tune-a-c'] - mean['tune-a']:+.1f} against `tune-a`" in lines[2]
+    assert "std" not in lines[2]

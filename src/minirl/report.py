@@ -865,6 +865,30 @@ def tuning_table(algo: str, env_id: str = DEFAULT_ENV_ID, root: str | Path = "re
     return pd.DataFrame(rows).set_index("setting") if rows else pd.DataFrame()
 
 
+def change_effects(algo: str, chain: list[tuple[str, str]], env_id: str = DEFAULT_ENV_ID,
+                   root: str | Path = "results") -> str:
+    """What each change of a chain buys: `chain` lists (variant, what it adds to the setting
+    before it), starting from the report's settings. One Markdown bullet per change, with the mean
+    of its agents, the difference to the last measured setting before it, and the spread between
+    its agents (a difference smaller than the spread is within the luck of a few seeds)."""
+    previous = AlgorithmRuns(algo, None, env_id, root)
+    previous_label = "the report's settings"
+    lines = []
+    for variant, change in chain:
+        runs = AlgorithmRuns(algo, variant, env_id, root)
+        if not runs.evaluated:
+            lines.append(f"- **{change}** (`{variant}`): no agent committed yet.")
+            continue
+        means = runs.eval_means
+        against = (f", {means.mean() - previous.eval_means.mean():+.1f} against "
+                   f"{previous_label} ({previous.eval_means.mean():.1f})" if previous.evaluated else "")
+        spread = f"; std between its agents {means.std(ddof=1):.1f}" if len(means) > 1 else ""
+        lines.append(f"- **{change}** (`{variant}`, {seeds_label(a.seed for a in runs.evaluated)}): "
+                     f"{means.mean():.1f}{against}{spread}.")
+        previous, previous_label = runs, f"`{variant}`"
+    return "\n".join(lines)
+
+
 TUNED = "tuned"  # the variant of the tuned preset's agents on seeds 0-4 (`--preset tuned`)
 
 
