@@ -67,6 +67,21 @@ class Config(RunConfig):
 # ANCHOR_END: config
 
 
+# ANCHOR: presets
+# Named sets of Config values beside the report's defaults: `minirl train ddpg --preset NAME`.
+PRESETS = {
+    # Chosen on tuning seeds 100-102 as the setting of the best mean of the three tried (variant
+    # tune-fp10-g98-tau005, 241.1; the DDPG chapter lists them all), then trained on seeds 0-4.
+    # Budget and evaluation stay the report's.
+    "tuned": {
+        "fall_penalty": -10.0,  # training only: a fall costs -10, not -100 (ours; NPFL122's advice)
+        "gamma": 0.98,  # the RL Baselines3 Zoo's TD3 for BipedalWalker-v3
+        "tau": 0.005,  # the TD3 paper's DDPG (Fujimoto et al. 2018); the report's is 0.05
+    },
+}
+# ANCHOR_END: presets
+
+
 # ANCHOR: networks
 class Actor(nn.Module):
     """mu(s): a deterministic action, squashed by tanh into the action bounds."""
