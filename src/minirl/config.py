@@ -164,7 +164,7 @@ def config_differences(old: dict, new: dict, config_cls: type | None = None) -> 
     if config_cls is not None:
         defaults = {f.name: f.default for f in dataclasses.fields(config_cls)
                     if f.default is not dataclasses.MISSING}
-        old = {**{k: v for k, v in defaults.items() if k not in old}, **old}
+        old = {**defaults, **old}
     old, new = json.loads(json.dumps(old)), json.loads(json.dumps(new))  # tuples become lists
     keys = (set(old) | set(new)) - RESUMABLE_FIELDS
     return sorted(k for k in keys if old.get(k) != new.get(k))
