@@ -145,40 +145,51 @@ def _descendants(pid: int) -> list[int]:
     return found
 
 
-def test_a_run_stopped_by_sigterm_keeps_the_checkpoint_of_the_signal_and_resumes_exactly(tmp_path):
+@pytest.mark.parametrize("target", ["kernel", "driver"])
+def test_a_run_stopped_by_sigterm_keeps_the_checkpoint_of_the_signal_and_resumes_exactly(
+        tmp_path, target):
     # No periodic checkpoint after the first, and no periodic send to the driver: all the results
     # can hold of the episodes trained is the checkpoint the run writes when SIGTERM reaches its
-    # kernel (as a scheduler would send it), sent when the task ends.
+    # kernel, sent when the task ends. The signal goes to the kernel (as a scheduler would send
+    # it) or to the sweep's driver, which passes it on; there, seed 1 waits behind seed 0 for the
+    # one slot (--parallel 1) and must not start.
     episodes, options = 20, ["--checkpoint-every", "1000", *TINY_OFF_POLICY]
+    seeds = "0" if target == "kernel" else "0-1"
     # The tasks' scratch folders, found through TMPDIR; short, since Ray's sockets go there too.
     results, scratch = tmp_path / "results", Path(tempfile.mkdtemp(prefix="sw", dir="/tmp"))
-    cmd = [*MINIRL, "sweep", "td3", "--seeds", "0", "--episodes", str(episodes), *options,
-           "--results", str(results), "--eval-episodes", "2"]
+    cmd = [*MINIRL, "sweep", "td3", "--seeds", seeds, "--episodes", str(episodes), *options,
+           "--results", str(results), "--eval-episodes", "2", "--parallel", "1"]
     process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                start_new_session=True, env={**os.environ, "TMPDIR": str(scratch),
                                     "MINIRL_SWEEP_SYNC_SECONDS": "3600"})
     try:
-        deadline, kernel = time.monotonic() + 240, None
+        deadline, signalled = time.monotonic() + 240, None
         while time.monotonic() < deadline and process.poll() is None:
             trained = list(scratch.glob("minirl-sweep-*/results/Pendulum-v1/td3/seed0/metrics.csv"))
             if trained and len(read_metrics(trained[0].parent)) >= 3:
-                kernel = next(pid for pid in _descendants(process.pid)
-                              if b"ipykernel" in Path(f"/proc/{pid}/cmdline").read_bytes())
-                os.kill(kernel, signal.SIGTERM)
+                signalled = process.pid if target == "driver" else next(
+                    pid for pid in _descendants(process.pid)
+                    if b"ipykernel" in Path(f"/proc/{pid}/cmdline").read_bytes())
+                os.kill(signalled, signal.SIGTERM)
                 break
             time.sleep(0.2)
-        assert kernel is not None, "the run did not get going in time"
+        assert signalled is not None, "the run did not get going in time"
         out, _ = process.communicate(timeout=240)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
         shutil.rmtree(scratch, ignore_errors=True)
-    assert process.returncode == 1 and "stopped (resumable)" in out, out
+    # A signal to the driver ends it as a shell reports a signal: 128 + 15.
+    assert process.returncode == (1 if target == "kernel" else 143), out
+    assert "stopped (resumable)" in out, out
     folder = results / "Pendulum-v1" / "td3" / "seed0"
     assert len(read_metrics(folder)) >= 3, "the signal's checkpoint did not reach the results"
     assert not (folder / "policy.safetensors").exists()
+    if target == "driver":
+        assert "seed1: not started" in out, out
+        assert not (results / "Pendulum-v1" / "td3" / "seed1" / "metrics.csv").exists()
 
-    resumed = sweep(results, "td3", "--seeds", "0", "--episodes", str(episodes), *options)
+    resumed = sweep(results, "td3", "--seeds", seeds, "--episodes", str(episodes), *options)
     assert "resuming at episode" in resumed.stdout
     reference = tmp_path / "reference"
     subprocess.run([*MINIRL, "train", "td3", "--seed", "0", "--episodes", str(episodes), *options,

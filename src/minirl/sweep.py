@@ -21,6 +21,11 @@ How the pieces fit:
   starts by fetching its run's latest files from the store, so a retry after a lost worker, like
   a second sweep after a killed one, resumes from the last checkpoint.
 - When a task ends, it returns every file of its run, which the driver writes into `DIR`.
+- Ctrl-C or SIGTERM to the driver stops the sweep cleanly: the store passes the request on, each
+  task still training sends SIGTERM to its kernel (kernels run in sessions of their own, out of
+  reach of a terminal's Ctrl-C), which writes a checkpoint at its last consistent point; a task
+  past training finishes its evaluation, and a task not yet started does not start. A second
+  signal ends the driver at once.
 """
 
 import argparse
@@ -31,6 +36,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import socket
 import sys
 import tempfile
@@ -55,6 +61,8 @@ RUN_SLOT = "minirl_run"
 # How often a task looks for a new checkpoint to send to the store (the environment variable
 # MINIRL_SWEEP_SYNC_SECONDS overrides it, for tests that need the last send alone).
 SYNC_SECONDS = 5.0
+# How often a task asks the store whether the sweep was asked to stop.
+STOP_POLL_SECONDS = 1.0
 
 log = logging.getLogger("minirl")
 
@@ -196,6 +204,13 @@ class RunStore:
         self.files = {key: dict(files) for key, files in initial.items()}
         self.changed: dict[str, dict[str, bytes]] = {}
         self.progress: dict[str, dict] = {}
+        self.stop_requested = False
+
+    def request_stop(self) -> None:
+        self.stop_requested = True
+
+    def stopping(self) -> bool:
+        return self.stop_requested
 
     def fetch(self, key: str) -> dict[str, bytes]:
         return self.files.get(key, {})
@@ -211,8 +226,10 @@ class RunStore:
         return changed, dict(self.progress)
 
 
-def kernel_manager_in(folder: Path) -> type:
-    """A kernel manager class whose kernels talk to this process over Unix sockets in `folder`.
+def kernel_manager_in(folder: Path, started: list) -> type:
+    """A kernel manager class whose kernels talk to this process over Unix sockets in `folder`;
+    each manager made from it is appended to `started`, so that a stop request can find the
+    kernel's process.
 
     Not TCP ports: two kernels starting at once on one machine can both pick the same free port,
     and one of them then dies before its first reply ("Kernel died before replying to
@@ -223,6 +240,10 @@ def kernel_manager_in(folder: Path) -> type:
     from traitlets import default
 
     class KernelManagerInFolder(AsyncKernelManager):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            started.append(self)
+
         @default("transport")
         def _transport_in_folder(self):
             return "ipc"
@@ -246,8 +267,11 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
     import jupytext
     import nbformat
     import papermill
+    from nbclient.exceptions import DeadKernelError
 
     ray = _ray()
+    if ray.get(store.stopping.remote()):  # queued behind other runs when the stop came
+        raise RunInterrupted(f"{spec.name}: not started, the sweep was asked to stop")
     work = Path(tempfile.mkdtemp(prefix="minirl-sweep-"))
     relative = Path("results") / spec.key
     folder = work / relative
@@ -297,12 +321,36 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
         return store.update.remote(spec.key, data, {**progress_of(metrics), "resumed_at": resumed_at,
                                                     "host": socket.gethostname()})
 
-    def send_checkpoints():  # to the store, whenever a new checkpoint is on disk
-        every = float(os.environ.get("MINIRL_SWEEP_SYNC_SECONDS", SYNC_SECONDS))
-        while not stop.wait(every):
-            send_checkpoint()
+    kernels = []  # the kernel manager papermill starts, once it has
+    signalled = threading.Event()  # SIGTERM was sent to the kernel on the sweep's stop request
 
-    watcher = threading.Thread(target=send_checkpoints, daemon=True)
+    def stop_kernel() -> bool:
+        """Pass the sweep's stop request on to the kernel, as SIGTERM: the run writes a
+        checkpoint and ends. True once done, or once there is no need: a run whose weights are
+        written is past training and finishes its evaluation."""
+        if (folder / rundir.WEIGHTS).exists():
+            return True
+        pid = getattr(kernels[0].provisioner, "pid", None) if kernels else None
+        if pid is None:  # the kernel is still starting: try again at the next poll
+            return False
+        signalled.set()
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:  # it has just ended of itself
+            pass
+        return True
+
+    def watch():  # new checkpoints to the store; the sweep's stop request to the kernel
+        every = float(os.environ.get("MINIRL_SWEEP_SYNC_SECONDS", SYNC_SECONDS))
+        synced, passed_on = time.monotonic(), False
+        while not stop.wait(min(every, STOP_POLL_SECONDS)):
+            if time.monotonic() - synced >= every:
+                send_checkpoint()
+                synced = time.monotonic()
+            if not passed_on and ray.get(store.stopping.remote()):
+                passed_on = stop_kernel()
+
+    watcher = threading.Thread(target=watch, daemon=True)
     store.update.remote(spec.key, {}, {"episodes": resumed_at, "started": True,
                                        "resumed_at": resumed_at, "host": socket.gethostname(),
                                        "notebook_only": show_only})
@@ -314,7 +362,7 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
         papermill.execute_notebook(str(source), str(folder / NOTEBOOK), parameters=parameters,
                                    cwd=str(work), kernel_name="python3", progress_bar=False,
                                    log_output=False, start_timeout=600,
-                                   kernel_manager_class=kernel_manager_in(work))
+                                   kernel_manager_class=kernel_manager_in(work, kernels))
         finished = True
         return read_files(folder, (NOTEBOOK,) if show_only else RUN_FILES)
     except papermill.PapermillExecutionError as exc:
@@ -323,6 +371,11 @@ def _execute_run(spec: RunSpec, store, show_only: bool, sweep_record: dict) -> d
             raise RunInterrupted(f"{spec.name}: stopped by a signal (exit status {exc.evalue}); "
                                  "the same sweep command resumes it from its checkpoint") from None
         raise RunFailed(f"{spec.name}: {exc.ename}: {first_line(Exception(exc.evalue))}") from None
+    except DeadKernelError:
+        if signalled.is_set():  # SIGTERM came before training set up its handler
+            raise RunInterrupted(f"{spec.name}: stopped by the sweep's stop request; the same "
+                                 "sweep command resumes it from its checkpoint") from None
+        raise  # a lost kernel: Ray retries the task
     finally:
         stop.set()
         if watcher.is_alive():
@@ -433,27 +486,67 @@ def run_sweep(specs: list[RunSpec], results: Path, address: str | None = None,
     for spec in specs:
         if states[spec.key] == "done":
             summary.append(_summary_row(spec, results, "skipped (finished)", None))
+    stop = StopRequest()
     if todo:
         ray = start_ray(address, parallel)
         try:
-            summary += _run_on_ray(ray, todo, states, results, reporter, sweep_command or "")
+            with stop:  # installed after ray.init, which sets a SIGTERM handler of its own
+                summary += _run_on_ray(ray, todo, states, results, reporter, sweep_command or "",
+                                       stop)
         finally:
             ray.shutdown()
-    reporter.say("sweep finished")
+    reporter.say("sweep stopped" if stop.signum else "sweep finished")
     _print_summary(summary, out)
     failed = [row for row in summary if row["status"].startswith("failed")]
     stopped = [row for row in summary if row["status"].startswith("stopped")]
     if failed or stopped:
-        raise SweepFailed(", ".join(f"{len(rows)} of {len(summary)} runs {what}" for rows, what in
-                                    ((failed, "failed"), (stopped, "stopped")) if rows))
+        counts = ", ".join(f"{len(rows)} of {len(summary)} runs {what}" for rows, what in
+                           ((failed, "failed"), (stopped, "stopped")) if rows)
+        if stop.signum:
+            raise SweepFailed(f"stopped by {signal.Signals(stop.signum).name}: {counts}; the same "
+                              "command resumes the stopped runs", 128 + stop.signum)
+        raise SweepFailed(counts)
     return summary
 
 
 class SweepFailed(Exception):
-    """Some runs of a sweep failed; the others are finished (exit status 1)."""
+    """Some runs of a sweep failed or were stopped; the others are finished. Exit status 1, or
+    128 + the signal's number when a signal to the driver stopped the sweep (as a shell says)."""
+
+    def __init__(self, message: str, status: int = 1):
+        super().__init__(message)
+        self.status = status
 
 
-def _run_on_ray(ray, todo, states, results, reporter, sweep_command) -> list[dict]:
+class StopRequest:
+    """Ctrl-C or SIGTERM to the driver, while its runs are under way: the first asks every run to
+    stop at a checkpoint (the loop below passes it on through the store); a second one ends the
+    driver at once (KeyboardInterrupt), leaving the runs at their last periodic checkpoints."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum = None  # the first stop signal, once one came
+        self.passed_on = False
+        self.previous = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():  # the only place for handlers
+            self.previous = {sig: signal.signal(sig, self._on_signal) for sig in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc_info):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+    def _on_signal(self, signum, frame):
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+
+def _run_on_ray(ray, todo, states, results, reporter, sweep_command,
+                stop: StopRequest) -> list[dict]:
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     # The store lives on the driver's node, beside the results it mirrors.
@@ -472,6 +565,12 @@ def _run_on_ray(ray, todo, states, results, reporter, sweep_command) -> list[dic
     pending = {task.remote(s, store, states[s.key] == "notebook", sweep_record): s for s in todo}
     summary, ended = [], set()
     while pending:
+        if stop.signum and not stop.passed_on:
+            store.request_stop.remote()
+            stop.passed_on = True
+            reporter.say(f"{signal.Signals(stop.signum).name}: every run still training writes a "
+                         "checkpoint and stops, one past training finishes its evaluation, none "
+                         "starts (a second signal ends the sweep now)")
         done, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
         changed, progress = ray.get(store.drain.remote())
         for key, files in changed.items():
@@ -617,5 +716,5 @@ def main(argv: list[str]) -> int:
                   command)
     except SweepFailed as exc:
         print(f"minirl: {exc}", file=sys.stderr)
-        return 1
+        return exc.status
     return 0
