@@ -78,7 +78,11 @@ def test_a_run_from_before_a_field_existed_resumes_with_the_field_at_its_default
     assert [int(r["episode"]) for r in read_metrics(run)] == [1, 2, 3]
     # ... but only at its default: the old run did not scale its rewards
     new = {**record["config"], "reward_scale": 5.0}
-    assert config_differences(record["config"], new, random_agent.Config) == ["reward_scale"]
+    assert config_differences(record["config"], new, random_agent.Config) == {
+        "reward_scale": (1.0, 5.0)}  # the old side shows the default the run trained with
+    refused = run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "4", "--run-dir",
+                      run, "--resume", "--reward-scale", "5")
+    assert refused == 2 and "reward_scale: 1.0 -> 5.0" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("algo", list(algorithms.MODULES))

@@ -154,8 +154,9 @@ def config_from_dict(cls: type, values: dict) -> RunConfig:
     return cls(**values)
 
 
-def config_differences(old: dict, new: dict, config_cls: type | None = None) -> list[str]:
-    """The fields, other than the budget ones, on which two config dicts disagree.
+def config_differences(old: dict, new: dict, config_cls: type | None = None) -> dict[str, tuple]:
+    """The fields, other than the budget ones, on which two config dicts disagree, each with its
+    (old, new) values.
 
     With `config_cls`, a field that `old` lacks counts as having its default there: `old` was
     written before the field existed, and a field is only ever added with a default that keeps
@@ -167,7 +168,7 @@ def config_differences(old: dict, new: dict, config_cls: type | None = None) -> 
         old = {**defaults, **old}
     old, new = json.loads(json.dumps(old)), json.loads(json.dumps(new))  # tuples become lists
     keys = (set(old) | set(new)) - RESUMABLE_FIELDS
-    return sorted(k for k in keys if old.get(k) != new.get(k))
+    return {k: (old.get(k), new.get(k)) for k in sorted(keys) if old.get(k) != new.get(k)}
 
 
 def presets(module) -> dict[str, dict]:

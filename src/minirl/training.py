@@ -126,8 +126,7 @@ class TrainingRun:
             raise UserError(f"{self.dir.path} holds a {old['algo']} run, not {self.algo}")
         changed = config_differences(old["config"], dataclasses.asdict(self.config), type(self.config))
         if changed:
-            details = ", ".join(f"{k}: {old['config'].get(k)!r} -> {getattr(self.config, k, None)!r}"
-                                for k in changed)
+            details = ", ".join(f"{k}: {was!r} -> {now!r}" for k, (was, now) in changed.items())
             raise UserError(f"--resume with a different config than {self.dir.path} ({details})")
 
     def __enter__(self) -> "TrainingRun":
