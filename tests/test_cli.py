@@ -66,13 +66,19 @@ def test_a_run_from_before_a_field_existed_resumes_with_the_field_at_its_default
     import json
 
     from minirl import random_agent
+    from minirl.checkpoint import load_state, save_state
     from minirl.config import config_differences
+    from minirl.training import fields_digest
 
     run = tmp_path / "run"
     assert run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "2", "--run-dir", run) == 0
     record = json.loads((run / "config.json").read_text())
     del record["config"]["reward_scale"]  # as written by the code before reward_scale was added
     (run / "config.json").write_text(json.dumps(record))
+    # ... whose checkpoint carried the digest of the config without the field
+    checkpoint = run / "checkpoint.safetensors"
+    old_identity = {"algo": "random", "seed": 0, "config": fields_digest(record["config"])}
+    save_state(checkpoint, load_state(checkpoint), identity=old_identity)
     assert run_cli("train", "random", "--env", "Pendulum-v1", "--episodes", "3", "--run-dir", run,
                    "--resume") == 0, capsys.readouterr().err
     assert [int(r["episode"]) for r in read_metrics(run)] == [1, 2, 3]

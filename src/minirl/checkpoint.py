@@ -132,7 +132,8 @@ def save_state(path: Path, tree, identity: dict[str, str] | None = None,
 def load_state(path: Path, identity: dict[str, str] | None = None):
     """Load what `save_state` wrote; a missing, damaged, foreign or crafted file raises UserError.
 
-    With `identity`, the file must have been written for that algorithm, seed and config.
+    With `identity`, the file must have been written for that algorithm, seed and config; a
+    value of `identity` may be a tuple of the values accepted.
     """
     path = Path(path)
     if not path.is_file():
@@ -146,9 +147,11 @@ def load_state(path: Path, identity: dict[str, str] | None = None):
         raise UserError(f"{path} is not a readable minirl checkpoint: {first_line(exc)}") from None
     _verify(path, tensors, metadata, required=True)
     for key, value in (identity or {}).items():
+        accepted = value if isinstance(value, tuple) else (value,)
         found = metadata.get(f"minirl.{key}")
-        if found != str(value):
-            raise UserError(f"{path} belongs to another run ({key} {found!r}, this run {value!r})")
+        if found not in {str(v) for v in accepted}:
+            raise UserError(f"{path} belongs to another run ({key} {found!r}, this run "
+                            f"{accepted[0]!r})")
     try:
         return _unflatten(skeleton, tensors)
     except (KeyError, TypeError, ValueError, RecursionError) as exc:

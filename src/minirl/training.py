@@ -64,8 +64,13 @@ STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 def config_digest(config: RunConfig) -> str:
     """SHA-256 of the fields that make a run what it is (not its budget or location)."""
-    fields = {k: v for k, v in dataclasses.asdict(config).items() if k not in RESUMABLE_FIELDS}
-    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
+    return fields_digest(dataclasses.asdict(config))
+
+
+def fields_digest(fields: dict) -> str:
+    """`config_digest` of a config as a dict (as config.json records it)."""
+    kept = {k: v for k, v in fields.items() if k not in RESUMABLE_FIELDS}
+    return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
 
 
 def resume_command(algo: str, path: Path) -> str:
@@ -109,6 +114,7 @@ class TrainingRun:
         self._snapshot = None  # the state at the last consistent point, saved on a signal
         self._lock = None
         self.identity = {"algo": algo, "seed": config.seed, "config": config_digest(config)}
+        self._recorded_digest = None  # the config digest of the run's config.json, on a resume
 
     # --- setting up ----------------------------------------------------------------------
     def _check_run_dir(self) -> None:
@@ -128,6 +134,10 @@ class TrainingRun:
         if changed:
             details = ", ".join(f"{k}: {was!r} -> {now!r}" for k, (was, now) in changed.items())
             raise UserError(f"--resume with a different config than {self.dir.path} ({details})")
+        # A checkpoint carries the digest of the config it was written with, the one config.json
+        # records; that differs from this run's digest when the code has gained a field since
+        # (at its default, or config_differences would have refused above).
+        self._recorded_digest = fields_digest(old["config"])
 
     def __enter__(self) -> "TrainingRun":
         self._previous_handlers = {sig: signal.signal(sig, self._on_stop_signal)
@@ -249,7 +259,8 @@ class TrainingRun:
         if not checkpoint.exists():
             raise UserError(f"{self.dir.path} holds a run but no checkpoint to resume from{hint}")
         try:
-            state = load_state(checkpoint, identity=self.identity)
+            accepted = (self.identity["config"], self._recorded_digest or self.identity["config"])
+            state = load_state(checkpoint, identity={**self.identity, "config": accepted})
             self._load_checkpoint(state)
         except UserError as exc:
             raise UserError(f"{exc}{hint}") from None
