@@ -1,6 +1,11 @@
 """The one exception type that the command line turns into a single line and exit code 2."""
 
 import argparse
+import signal
+
+# The signals that stop a run at a checkpoint, and the exit status of a process each one stopped:
+# 128 + the signal number, as a shell reports it (`minirl train`, and a sweep stopped by one).
+STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 class UserError(Exception):

@@ -46,7 +46,7 @@ from pathlib import Path
 
 from minirl import algorithms, rundir
 from minirl.config import config_from_dict, field_types, parse_value, preset_values
-from minirl.errors import ArgumentParser, UserError, first_line
+from minirl.errors import STOP_SIGNALS, ArgumentParser, UserError, first_line
 
 RUN_NOTEBOOK = Path(__file__).with_name("run_notebook.md")
 NOTEBOOK = "run.ipynb"
@@ -398,7 +398,7 @@ class RunInterrupted(RunFailed):
     is not retried; the next sweep resumes it."""
 
 
-INTERRUPTED_STATUSES = ("130", "143")  # the exit statuses of `minirl train` after SIGINT, SIGTERM
+INTERRUPTED_STATUSES = tuple(str(status) for status in STOP_SIGNALS.values())  # as SystemExit says
 
 
 # --- the driver -----------------------------------------------------------------------------------
@@ -504,14 +504,14 @@ def run_sweep(specs: list[RunSpec], results: Path, address: str | None = None,
                            ((failed, "failed"), (stopped, "stopped")) if rows)
         if stop.signum:
             raise SweepFailed(f"stopped by {signal.Signals(stop.signum).name}: {counts}; the same "
-                              "command resumes the stopped runs", 128 + stop.signum)
+                              "command resumes the stopped runs", STOP_SIGNALS[stop.signum])
         raise SweepFailed(counts)
     return summary
 
 
 class SweepFailed(Exception):
     """Some runs of a sweep failed or were stopped; the others are finished. Exit status 1, or
-    128 + the signal's number when a signal to the driver stopped the sweep (as a shell says)."""
+    the signal's (STOP_SIGNALS) when a signal to the driver stopped the sweep."""
 
     def __init__(self, message: str, status: int = 1):
         super().__init__(message)
@@ -523,8 +523,6 @@ class StopRequest:
     stop at a checkpoint (the loop below passes it on through the store); a second one ends the
     driver at once (KeyboardInterrupt), leaving the runs at their last periodic checkpoints."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
     def __init__(self):
         self.signum = None  # the first stop signal, once one came
         self.passed_on = False
@@ -532,7 +530,7 @@ class StopRequest:
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():  # the only place for handlers
-            self.previous = {sig: signal.signal(sig, self._on_signal) for sig in self.SIGNALS}
+            self.previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
         return self
 
     def __exit__(self, *exc_info):

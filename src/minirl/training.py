@@ -52,14 +52,12 @@ from minirl import rundir
 from minirl.checkpoint import load_state, save_state, save_weights
 from minirl.config import RESUMABLE_FIELDS, RunConfig, config_differences
 from minirl.envs import episode_seed, make_env, seed_everything
-from minirl.errors import Diverged, Interrupted, UserError, first_line
+from minirl.errors import STOP_SIGNALS, Diverged, Interrupted, UserError, first_line
 from minirl.provenance import now_utc, provenance
 
 # Progress lines go to the "minirl" logger: the CLI shows them on stderr, a notebook stays quiet.
 log = logging.getLogger("minirl")
 
-# The exit status of a run stopped by each signal: 128 + the signal number, as a shell reports it.
-STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 def config_digest(config: RunConfig) -> str:
