@@ -78,6 +78,21 @@ class Config(RunConfig):
 # ANCHOR: presets
 # Named sets of Config values beside the report's defaults: `minirl train sac --preset NAME`.
 PRESETS = {
+    # Chosen on tuning seeds 100-102 as the setting of the better mean of the two tried (variant
+    # tune-zoo, 306.5 against 300.2; the SAC chapter lists both), then trained on seeds 0-4.
+    # Every value is the RL Baselines3 Zoo's SAC for BipedalWalker-v3 (hyperparams/sac.yml).
+    # Budget and evaluation stay the report's.
+    "tuned": {
+        "actor_lr": 7.3e-4,  # the zoo has one learning rate for actor, critics and temperature
+        "critic_lr": 7.3e-4,
+        "alpha_lr": 7.3e-4,
+        "batch_size": 256,
+        "gamma": 0.98,
+        "tau": 0.02,
+        "buffer_size": 300_000,
+        "learning_starts": 10_000,
+        "critic_updates_per_step": 1,  # the zoo: 64 gradient steps after every 64 env steps
+    },
     # The report's SAC on BipedalWalkerHardcore-v3, its Table 4 (stopped there at episode 694).
     # Fields the table does not give keep the defaults above (the report's Table 3).
     "report-hardcore": {
