@@ -263,7 +263,24 @@ def test_seed_specs():
 
 def test_progress_ignores_a_half_written_row():
     text = "episode,env_steps,return,length,wall_seconds\n1,10,-5.0,10,0.5\n2,20,-3.0,10,1.0\n3,2"
-    assert progress_of(text) == {"episodes": 2, "env_steps": 20, "ma50": -4.0, "wall": 1.0}
+    assert progress_of(text) == {"episodes": 2, "env_steps": 20, "ma50": -4.0, "wall": 1.0,
+                                 "seconds_per_episode": 0.5, "seconds_per_step": 0.05}
+
+
+def test_time_left_goes_at_the_pace_of_the_last_episodes_and_stops_at_either_budget():
+    from minirl.sweep import Reporter, RunSpec
+
+    # Ten short episodes (1 s each), then two of 10 s: the pace now is 10 s an episode.
+    rows = [f"{i},{10 * i},-100.0,10,{i}.0" for i in range(1, 11)]
+    rows += ["11,150,5.0,50,20.0", "12,200,6.0,50,30.0"]
+    text = "episode,env_steps,return,length,wall_seconds\n" + "\n".join(rows) + "\n"
+    info = progress_of(text, window=2)
+    assert info["seconds_per_episode"] == 10.0 and info["seconds_per_step"] == 0.2
+    by_episodes = RunSpec("td3", {"env_id": "Pendulum-v1", "seed": 0, "episodes": 18}, "k/td3/seed0")
+    assert Reporter.time_left(by_episodes, 18, info) == ", about 1.0 min left"  # 6 x 10 s
+    by_steps = RunSpec("td3", {"env_id": "Pendulum-v1", "seed": 0, "episodes": 1000,
+                               "total_steps": 350}, "k/td3/seed0")
+    assert Reporter.time_left(by_steps, 1000, info) == ", about 0.5 min left"  # 150 steps x 0.2 s
 
 
 def test_every_config_value_reaches_the_run_notebook_as_itself():

@@ -177,17 +177,25 @@ def write_files(folder: Path, files: dict[str, bytes]) -> None:
         atomic_write(folder / name, lambda tmp, data=data: Path(tmp).write_bytes(data))
 
 
-def progress_of(metrics_text: str) -> dict:
-    """Episodes done, the last 50-episode mean return and training seconds, from metrics.csv."""
+def progress_of(metrics_text: str, window: int = 50) -> dict:
+    """Episodes done, the last `window` episodes' mean return, training seconds, and the training
+    seconds per episode and per environment step over those last episodes (the pace now, which
+    slows as a walker that falls less plays longer episodes), from metrics.csv."""
     lines = [line for line in metrics_text.splitlines(keepends=True)[1:] if line.endswith("\n")]
     rows = [line.rstrip("\n").split(",") for line in lines]
     header = metrics_text.split("\n", 1)[0].split(",")
     if not rows or "return" not in header:
-        return {"episodes": 0, "env_steps": 0, "ma50": None, "wall": 0.0}
+        return {"episodes": 0, "env_steps": 0, "ma50": None, "wall": 0.0,
+                "seconds_per_episode": None, "seconds_per_step": None}
     col = {name: header.index(name) for name in ("return", "env_steps", "wall_seconds")}
-    returns = [float(r[col["return"]]) for r in rows[-50:]]
-    return {"episodes": len(rows), "env_steps": int(rows[-1][col["env_steps"]]),
-            "ma50": sum(returns) / len(returns), "wall": float(rows[-1][col["wall_seconds"]])}
+    returns = [float(r[col["return"]]) for r in rows[-window:]]
+    before = rows[-window - 1] if len(rows) > window else None  # the row the window starts after
+    wall, steps = float(rows[-1][col["wall_seconds"]]), int(rows[-1][col["env_steps"]])
+    seconds = wall - (float(before[col["wall_seconds"]]) if before else 0.0)
+    window_steps = steps - (int(before[col["env_steps"]]) if before else 0)
+    return {"episodes": len(rows), "env_steps": steps, "ma50": sum(returns) / len(returns),
+            "wall": wall, "seconds_per_episode": seconds / len(returns),
+            "seconds_per_step": seconds / window_steps if window_steps > 0 else None}
 
 
 # --- Ray: the store and the task ----------------------------------------------------------------
@@ -466,12 +474,21 @@ class Reporter:
             return
         self.last_line[key] = now
         budget = spec.stop_after_episodes or spec.values["episodes"]
-        done = info["episodes"] - info.get("resumed_at", 0)
-        rate = done / max(now - self.started[key], 1e-9)
-        left = (budget - info["episodes"]) / rate if rate > 0 else float("inf")
         self.say(f"      {spec.name}: {info['episodes']}/{budget} episodes, "
-                 f"{info['env_steps']:,} steps, last 50 episodes {info['ma50']:.1f}, "
-                 f"about {_minutes(left)} left")
+                 f"{info['env_steps']:,} steps, last 50 episodes {info['ma50']:.1f}"
+                 + self.time_left(spec, budget, info))
+
+    @staticmethod
+    def time_left(spec: RunSpec, budget: int, info: dict) -> str:
+        """", about 12.3 min left" at the pace of the last 50 episodes: the run stops at its
+        episode budget or its step budget (`total_steps`), whichever comes first."""
+        estimates = []
+        if info.get("seconds_per_episode"):
+            estimates.append((budget - info["episodes"]) * info["seconds_per_episode"])
+        total_steps = spec.config().total_steps
+        if total_steps and info.get("seconds_per_step"):
+            estimates.append((total_steps - info["env_steps"]) * info["seconds_per_step"])
+        return f", about {_minutes(max(min(estimates), 0.0))} left" if estimates else ""
 
 
 def run_sweep(specs: list[RunSpec], results: Path, address: str | None = None,
