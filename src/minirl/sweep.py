@@ -485,7 +485,7 @@ class Reporter:
         estimates = []
         if info.get("seconds_per_episode"):
             estimates.append((budget - info["episodes"]) * info["seconds_per_episode"])
-        total_steps = spec.config().total_steps
+        total_steps = spec.values.get("total_steps")  # the sweep fills it in (None: no step budget)
         if total_steps and info.get("seconds_per_step"):
             estimates.append((total_steps - info["env_steps"]) * info["seconds_per_step"])
         return f", about {_minutes(max(min(estimates), 0.0))} left" if estimates else ""
