@@ -4,6 +4,7 @@ a reference. Each agent's own ideas are tested in tests/test_<agent>.py."""
 import copy
 
 import numpy as np
+import pytest
 import torch
 from conftest import make_batch
 
@@ -102,3 +103,21 @@ def test_replay_buffer_wraps_and_restores():
     torch.manual_seed(0)
     b = clone.sample(8)
     assert all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_a_frozen_state_is_the_state_of_its_moment_after_more_adds_wrap_the_ring():
+    buffer = ReplayBuffer(2, 1, capacity=4)
+    add = lambda i: buffer.add(np.full(2, i), np.full(1, i), float(i), np.full(2, i + 1), False)  # noqa: E731
+    for i in range(3):
+        add(i)
+    expected = copy.deepcopy(buffer.state_dict())
+    frozen = buffer.frozen_state()
+    for i in range(3, 9):  # fills the ring, then overwrites every row the frozen state holds
+        add(i)
+    state = frozen()
+    assert (state["size"], state["next"]) == (expected["size"], expected["next"])
+    assert torch.equal(state["rows"], expected["rows"])
+    assert buffer._storage[:, 3].tolist() == [8.0, 5.0, 6.0, 7.0]  # the live buffer moved on
+    buffer.frozen_state()
+    with pytest.raises(RuntimeError, match="replaced"):
+        frozen()

@@ -15,6 +15,7 @@ wrong, which is where there is most to learn on Hardcore (TD3-FORK's recipe, Wei
 """
 
 import os
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -58,6 +59,8 @@ class ReplayBuffer:
             self._storage = self._storage.to(self.device)
         self.size = 0
         self._next = 0  # row the next transition is written to
+        self._frozen_size = 0  # rows [0, _frozen_size) belong to the last frozen_state() ...
+        self._overwritten: dict = {}  # ... which keeps the rows overwritten since, as they were
 
     def __len__(self) -> int:
         return self.size
@@ -82,6 +85,9 @@ class ReplayBuffer:
     # ANCHOR_END: held_back_episodes
 
     def _write(self, row: np.ndarray) -> None:
+        if self._next < self._frozen_size and self._next not in self._overwritten:
+            self._overwritten[self._next] = (self._rows[self._next].copy() if self.device.type == "cpu"
+                                             else self._storage[self._next].clone())
         if self.device.type == "cpu":
             self._rows[self._next] = row
         else:
@@ -101,6 +107,27 @@ class ReplayBuffer:
         """The filled rows (a view on the CPU, as a module's state_dict holds its own tensors:
         whoever keeps it past the next `add` copies it, as TrainingRun's snapshots do)."""
         return {"rows": self._storage[:self.size].cpu(), "size": self.size, "next": self._next}
+
+    def frozen_state(self) -> Callable[[], dict]:
+        """This moment's state_dict, to be read later, after more adds: what TrainingRun keeps
+        at every consistent point. Copying the rows at each episode's end would cost most of a
+        second once they are a million; instead the buffer keeps the old contents of each row it
+        overwrites from now on (only a full ring overwrites any), and the function returned puts
+        them back in a copy. Each call replaces the previous one's function."""
+        size, next_row = self.size, self._next
+        overwritten: dict = {}
+        self._frozen_size, self._overwritten = size, overwritten
+
+        def state() -> dict:
+            if self._overwritten is not overwritten:
+                raise RuntimeError("a later frozen_state() has replaced this one")
+            rows = self._storage[:size]
+            if overwritten:
+                rows = rows.clone()
+                for index, old_row in overwritten.items():
+                    rows[index] = torch.as_tensor(old_row, device=rows.device)
+            return {"rows": rows.cpu(), "size": size, "next": next_row}
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         rows, size, next_row = state["rows"], int(state["size"]), int(state["next"])

@@ -311,8 +311,9 @@ class TrainingRun:
         the last checkpoint.
 
         Every call keeps a copy of the state in memory, so that a stop signal before the next
-        consistent point saves this one (exact resume); a copy costs a few milliseconds even with
-        a full replay buffer, against seconds per episode.
+        consistent point saves this one (exact resume). The replay buffer is not copied but
+        frozen (`ReplayBuffer.frozen_state`): a copy of a million transitions would cost most of a
+        second per episode, more than a short episode's training on Hardcore.
         """
         self._snapshot = self._state(copy_tensors=True)
         if self.episode - self._checkpointed_episode >= self.config.checkpoint_every:
@@ -361,15 +362,18 @@ class TrainingRun:
                 "python": _python_state_to_tree(random.getstate()),
                 "action_space": self.env.action_space.np_random.bit_generator.state,
             },
-            "components": {k: v.state_dict() for k, v in self._components.items()},
+            "components": {k: v.frozen_state() if copy_tensors and hasattr(v, "frozen_state")
+                           else v.state_dict() for k, v in self._components.items()},
         }
-        return _copied(state) if copy_tensors else state
+        return _copied(state) if copy_tensors else state  # a frozen state is a function, kept
 
     def _save_checkpoint(self, state: dict | None = None) -> None:
         """Write `state` (by default the current one) as the checkpoint, keeping the one before."""
         if not self._components:
             return
         state = state or self._state()
+        state = {**state, "components": {k: v() if callable(v) else v  # a frozen buffer state
+                                         for k, v in state["components"].items()}}
         self._writing(lambda: save_state(self.dir.file(rundir.CHECKPOINT), state,
                                          identity=self.identity,
                                          previous=self.dir.file(rundir.PREVIOUS_CHECKPOINT)))
