@@ -296,6 +296,13 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     assert not (tmp_path / "results").exists(), "bad input wrote something"
 
 
+def test_pack_of_a_missing_results_folder_is_one_line_and_exit_2(tmp_path):
+    result = subprocess.run([*MINIRL, "pack", "--results", str(tmp_path / "none")],
+                            capture_output=True, text=True)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+    assert "is not a folder" in result.stderr and not (tmp_path / "none").exists()
+
+
 def test_seed_specs():
     assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
     assert parse_seeds("0,3,7") == [0, 3, 7]
