@@ -23,7 +23,7 @@ def test_a_video_replays_evaluation_episode_0_of_its_committed_run(rendered):
     evaluation = load_eval(run_folder("ddpg") / "seed0")
     assert sidecar["outcome"] == "fell" and sidecar["length"] < 60
     assert sidecar["length"] == evaluation["lengths"][0]
-    assert sidecar["return"] == pytest.approx(evaluation["returns"][0], abs=1e-6)
+    assert sidecar["return"] == pytest.approx(evaluation["returns"][0], abs=video.REPLAY_TOLERANCE)
     assert sidecar["weights_sha256"] == video.sha256((run_folder("ddpg") / "seed0") / "policy.safetensors")
     assert sidecar["command"] == video.COMMAND and sidecar["provenance"]["git_commit"]
     for name in ("random", "ddpg", "side_by_side"):

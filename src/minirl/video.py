@@ -37,6 +37,9 @@ LABELS = {"random": "Random", "ddpg": "DDPG", "td3": "TD3", "sac": "SAC", "ppo":
 # that the book's evaluation tables count.
 RESET_SEED = 1000
 SEED = 0  # the committed run each algorithm chapter shows
+# How far a replayed return may stray from the one in eval.json: another CPU rounds float32
+# matrix products differently (CI's machine replayed DDPG's 56 steps 4e-5 away from ours).
+REPLAY_TOLERANCE = 1e-3
 STEPS_PER_FRAME = 2  # the walker runs at 50 steps a second; 25 frames a second stay real time
 FPS = 25
 HOLD_SECONDS = 1  # the last frame (a fall, the finish) stays on screen this long
@@ -217,7 +220,7 @@ def make_videos(out: Path, agents=AGENTS, env_id: str = DEFAULT_ENV_ID,
         print(f"{display_path(mp4)}: {LABELS[agent]} {episode.summary()}, {info['bytes'] / 1e6:.2f} MB")
         evaluation = load_eval(run_folder(agent, env_id=env_id) / f"seed{SEED}")
         if (max_steps is None and evaluation is not None and reset_seed == evaluation["seed"]
-                and abs(evaluation["returns"][0] - episode.episode_return) > 1e-6):
+                and abs(evaluation["returns"][0] - episode.episode_return) > REPLAY_TOLERANCE):
             print(f"  note: its eval.json gives episode 0 the return {evaluation['returns'][0]:.1f}; "
                   "the code or the weights changed after that evaluation")
         episodes.append(episode)
