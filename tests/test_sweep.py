@@ -128,48 +128,6 @@ def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
         assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours)
 
 
-
-def test_an_unfinished_run_packed_and_committed_resumes_exactly_from_a_fresh_clone(tmp_path):
-    # A run cut by the end of a session, on a machine the next session will not have: `minirl
-    # pack` compresses its checkpoint, and git keeps only what .gitignore lets through.
-    episodes, options = 6, ["--checkpoint-every", "1", *TINY_OFF_POLICY]
-    session, folder = tmp_path / "session" / "results", Path("Pendulum-v1") / "td3" / "seed0"
-    subprocess.run([*MINIRL, "train", "td3", "--seed", "0", "--episodes", str(episodes), *options,
-                    "--stop-after-episodes", "3", "--run-dir", str(session / folder)], check=True,
-                   capture_output=True)
-    assert len(read_metrics(session / folder)) == 3
-    packed = subprocess.run([*MINIRL, "pack", "--results", str(session)], capture_output=True,
-                            text=True)
-    assert packed.returncode == 0 and "checkpoint.safetensors.xz" in packed.stdout, packed.stderr
-    clone = tmp_path / "clone" / "results"
-    (clone / folder).mkdir(parents=True)
-    committed = [f for f in (session / folder).iterdir() if not f.name.startswith(".")
-                 and not (f.name.startswith("checkpoint") and f.suffix == ".safetensors")]
-    assert sorted(f.name for f in committed) == ["checkpoint.safetensors.xz", "config.json",
-                                                 "metrics.csv"]
-    for f in committed:
-        shutil.copy(f, clone / folder / f.name)
-
-    resumed = sweep(clone, "td3", "--seeds", "0", "--episodes", str(episodes), *options)
-    assert "resuming at episode 3" in resumed.stdout, resumed.stdout
-    assert not (clone / folder / "checkpoint.safetensors.xz").exists()
-    reference = tmp_path / "reference"
-    subprocess.run([*MINIRL, "train", "td3", "--seed", "0", "--episodes", str(episodes), *options,
-                    "--run-dir", str(reference)], check=True, capture_output=True)
-    assert without_wall(read_metrics(clone / folder)) == without_wall(read_metrics(reference))
-    ours, theirs = (load_file(str(f / "policy.safetensors")) for f in (clone / folder, reference))
-    assert all(torch.equal(ours[k], theirs[k]) for k in ours)
-
-    # A finished run is not packed; a damaged packed checkpoint is one line and exit 2.
-    again = subprocess.run([*MINIRL, "pack", "--results", str(clone)], capture_output=True, text=True)
-    assert again.returncode == 0 and "no unfinished run" in again.stdout
-    (session / folder / "checkpoint.safetensors").unlink()
-    (session / folder / "checkpoint.safetensors.xz").write_bytes(b"not xz")
-    damaged = sweep(session, "td3", "--seeds", "0", "--episodes", str(episodes), *options,
-                    check=False)
-    assert damaged.returncode == 2 and damaged.stderr.count("\n") == 1, damaged.stderr
-    assert "not a readable packed checkpoint" in damaged.stderr
-
 def _descendants(pid: int) -> list[int]:
     """Every process below `pid` (from /proc: Ray's workers are its grandchildren)."""
     children = {}
@@ -294,13 +252,6 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     assert len(lines) == 1 and lines[0].startswith("minirl: error:"), result.stderr
     assert message in lines[0]
     assert not (tmp_path / "results").exists(), "bad input wrote something"
-
-
-def test_pack_of_a_missing_results_folder_is_one_line_and_exit_2(tmp_path):
-    result = subprocess.run([*MINIRL, "pack", "--results", str(tmp_path / "none")],
-                            capture_output=True, text=True)
-    assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
-    assert "is not a folder" in result.stderr and not (tmp_path / "none").exists()
 
 
 def test_seed_specs():

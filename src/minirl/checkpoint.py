@@ -15,9 +15,7 @@ flipped bit would otherwise load silently; here it is refused.
 
 import hashlib
 import json
-import lzma
 import os
-import shutil
 from pathlib import Path
 
 import torch
@@ -191,27 +189,3 @@ def load_weights(path: Path) -> dict[str, torch.Tensor]:
         raise UserError(f"{path} is not a readable safetensors file: {first_line(exc)}") from None
     _verify(path, tensors, read_metadata(path), required=False)
     return tensors
-
-
-def pack(path: Path, packed: Path) -> None:
-    """Compress the checkpoint at `path` into `packed` (xz), atomically.
-
-    A replay buffer of float32 rows compresses to about 37% of its size: small enough to commit an
-    unfinished run's checkpoint so that a fresh clone can resume it. The checkpoint's own checksum
-    travels inside, so `load_state` still refuses a damaged one after `unpack`.
-    """
-    def write(tmp):
-        with open(path, "rb") as source, lzma.open(tmp, "wb", preset=6) as target:
-            shutil.copyfileobj(source, target, 1 << 20)
-    atomic_write(packed, write)
-
-
-def unpack(packed: Path, path: Path) -> None:
-    """Decompress what `pack` wrote into `path`, atomically; a damaged file raises UserError."""
-    def write(tmp):
-        with lzma.open(packed, "rb") as source, open(tmp, "wb") as target:
-            shutil.copyfileobj(source, target, 1 << 20)
-    try:
-        atomic_write(path, write)
-    except (lzma.LZMAError, EOFError) as exc:
-        raise UserError(f"{packed} is not a readable packed checkpoint: {first_line(exc)}") from None

@@ -6,7 +6,6 @@
     minirl sweep ALGO[,ALGO...] --seeds SPEC [--variant NAME] [--address ADDR] [--results DIR]
                  [--<any Config field> VALUE]
     minirl check-results [ALGO ...] [--episodes N]
-    minirl pack [--results DIR]       compress unfinished runs' checkpoints, to commit them
     minirl algorithms
 
 Bad input (an unknown algorithm, option or value, a wrong environment, a corrupt file) prints one
@@ -139,20 +138,6 @@ def check_results_command(argv: list[str]) -> int:
     return reproduce.main(argv)
 
 
-def pack_command(argv: list[str]) -> int:
-    from minirl import sweep
-
-    parser = ArgumentParser(prog="minirl pack", description=(
-        "Compress the checkpoint of every unfinished run under the results folder into "
-        "checkpoint.safetensors.xz: commit it with the run's config.json and metrics.csv, and "
-        "the same `minirl sweep` command resumes the run from a fresh clone."))
-    parser.add_argument("--results", default="results", help="the sweep's folder (default results)")
-    args = parser.parse_args(argv)
-    if not sweep.pack_unfinished(args.results):
-        print(f"no unfinished run with a checkpoint under {args.results}")
-    return 0
-
-
 class _CurrentStderr(logging.StreamHandler):
     """Writes to whatever sys.stderr is when a line is logged (a test may have replaced it)."""
 
@@ -174,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     _log_to_stderr()
     commands = {"train": train_command, "evaluate": evaluate_command, "sweep": sweep_command,
-                "check-results": check_results_command, "pack": pack_command}
+                "check-results": check_results_command}
     try:
         if not argv or argv[0] in ("-h", "--help"):
             print(__doc__.strip())

@@ -7,8 +7,6 @@
         policy.safetensors      the policy's weights
         checkpoint.safetensors  everything needed to resume (not committed to results/)
         checkpoint.prev.safetensors  the checkpoint before it, kept in case the newest is damaged
-        checkpoint.safetensors.xz    an unfinished run's checkpoint, compressed to be committed
-                                (`minirl pack`), so that a fresh clone resumes the run
         .lock                   held by the process training into the directory (one at a time)
 """
 
@@ -26,7 +24,6 @@ EVAL = "eval.json"
 WEIGHTS = "policy.safetensors"
 CHECKPOINT = "checkpoint.safetensors"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.safetensors"
-PACKED_CHECKPOINT = "checkpoint.safetensors.xz"
 LOCK = ".lock"
 
 

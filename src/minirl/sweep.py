@@ -158,43 +158,7 @@ def run_state(spec: RunSpec, results: Path) -> str:
                         "train this one beside it")
     if finished:
         return "done" if (folder / NOTEBOOK).exists() else "notebook"
-    resumable = (folder / rundir.CHECKPOINT).exists() or (folder / rundir.PACKED_CHECKPOINT).exists()
-    return "resume" if resumable else "new"
-
-
-def unpack_committed(folder: Path) -> None:
-    """Restore the checkpoint of an unfinished run from the packed copy committed with it (a
-    fresh clone has only that), then remove the copy: from here on the run checkpoints as usual."""
-    from minirl.checkpoint import unpack
-
-    packed = folder / rundir.PACKED_CHECKPOINT
-    if packed.exists() and not (folder / rundir.CHECKPOINT).exists():
-        unpack(packed, folder / rundir.CHECKPOINT)
-        packed.unlink()
-
-
-def pack_unfinished(results: Path, out=sys.stdout) -> list[Path]:
-    """Compress the checkpoint of every unfinished run under `results` into
-    checkpoint.safetensors.xz, to be committed with its config.json and metrics.csv; returns the
-    packed files. A run still training can be packed too: its folder holds its last periodic
-    checkpoint (each is written whole, then renamed into place), and a resume cuts metrics.csv
-    back to that checkpoint's episode."""
-    from minirl.checkpoint import pack
-
-    results = Path(results)
-    if not results.is_dir():
-        raise UserError(f"--results {results} is not a folder")
-    packed = []
-    for checkpoint in sorted(results.glob(f"**/{rundir.CHECKPOINT}")):
-        folder = checkpoint.parent
-        if (folder / rundir.WEIGHTS).exists() and (folder / rundir.EVAL).exists():
-            continue  # finished: its policy and evaluation are what gets committed
-        pack(checkpoint, folder / rundir.PACKED_CHECKPOINT)
-        size = (folder / rundir.PACKED_CHECKPOINT).stat().st_size
-        print(f"packed {folder}: {checkpoint.stat().st_size / 2**20:.0f} MiB -> "
-              f"{rundir.PACKED_CHECKPOINT}, {size / 2**20:.0f} MiB", file=out)
-        packed.append(folder / rundir.PACKED_CHECKPOINT)
-    return packed
+    return "resume" if (folder / rundir.CHECKPOINT).exists() else "new"
 
 
 def read_files(folder: Path, names=RUN_FILES) -> dict[str, bytes]:
@@ -533,9 +497,6 @@ def run_sweep(specs: list[RunSpec], results: Path, address: str | None = None,
     """Bring every run of `specs` to finished under `results`; returns one summary row per run."""
     results = Path(results)
     states = {spec.key: run_state(spec, results) for spec in specs}  # refuses before any work
-    for spec in specs:
-        if states[spec.key] == "resume":
-            unpack_committed(results / spec.key)
     reporter = Reporter(specs, report_every, out)
     summary = []
     todo = [s for s in specs if states[s.key] != "done"]
