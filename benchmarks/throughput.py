@@ -390,6 +390,9 @@ def main(argv=None) -> int:
     parser.add_argument("--compile-calls", type=int, default=200,
                         help="SAC updates timed per variant: eager, compiled, bfloat16 autocast, "
                              "and profiled (0: skip these comparisons)")
+    parser.add_argument("--no-compile", action="store_true",
+                        help="skip the torch.compile comparison (its compile alone takes about a "
+                             "minute; the smoke test skips it)")
     parser.add_argument("--env-steps", type=int, default=4000,
                         help="steps of the environment alone, timed for the one-thread bound")
     parser.add_argument("--out", default="build/bench/throughput.json")
@@ -430,11 +433,12 @@ def main(argv=None) -> int:
             rows.append(row)
             print("  ".join(text), flush=True)
     compiled = bf16 = split = None
-    if args.compile_calls:
+    if args.compile_calls and not args.no_compile:
         compiled = compile_comparison(args.compile_calls, args.repeats)
         print(f"SAC update per env step: eager {compiled['eager_ms']:.2f} ms, compiled losses "
               f"{compiled['compiled_ms']:.2f} ms ({compiled['eager_ms'] / compiled['compiled_ms']:.2f}x)"
               f", compile time {compiled['compile_seconds']:.0f} s", flush=True)
+    if args.compile_calls:
         bf16 = bf16_comparison(args.compile_calls, args.repeats)
         print(f"SAC update per env step: float32 {bf16['float32_ms']:.2f} ms, bfloat16 autocast "
               f"{bf16['bf16_autocast_ms']:.2f} ms "

@@ -1,7 +1,8 @@
 """A smoke run of the throughput benchmark at a tiny size, so that it cannot rot unnoticed.
 
 It checks that every algorithm and schedule produces a rate, a floor and (when Stable-Baselines3
-is installed, as in CI) a ratio. No timing is asserted: speed is read from `make bench`.
+is installed, as in CI) a ratio. The torch.compile comparison is left to `make bench`: its compile
+alone takes a minute. No timing is asserted: speed is read from `make bench`.
 """
 
 import importlib.util
@@ -22,7 +23,8 @@ def test_throughput_benchmark_smoke(tmp_path):
     sides = "minirl,sb3" if importlib.util.find_spec("stable_baselines3") else "minirl"
     out = tmp_path / "throughput.json"
     code = _load_benchmark().main(["--steps", "150", "--warmup", "150", "--ppo-steps", "4096",
-                                   "--repeats", "1", "--sides", sides, "--compile-calls", "2", "--env-steps", "40",
+                                   "--repeats", "1", "--sides", sides, "--compile-calls", "2", "--no-compile",
+                                   "--env-steps", "40",
                                    "--out", str(out)])
     assert code == 0
     table = json.loads(out.read_text())
@@ -37,7 +39,7 @@ def test_throughput_benchmark_smoke(tmp_path):
             assert row["sb3_steps_per_s"] > 0 and row["ratio"] > 0
             assert row["goal_steps_per_s"] == row["goal_ratio"] * row["sb3_steps_per_s"]
     assert table["matmul_flops_per_s"] > 1e8
-    assert table["torch_compile"]["eager_ms"] > 0 and table["torch_compile"]["compiled_ms"] > 0
+    assert table["torch_compile"] is None  # skipped: its compile alone takes a minute
     assert table["bf16_autocast"]["float32_ms"] > 0 and table["bf16_autocast"]["bf16_autocast_ms"] > 0
     split = table["sac_time_split"]
     assert 0 < split["matmul_ms"] and split["other_ms"] >= 0

@@ -63,14 +63,15 @@ def test_run_directory_contents(tmp_path, capsys):
 
 
 def test_random_baseline_matches_the_report():
-    """Uniform actions over 100 episodes land within 10 of the report's random row."""
+    """Uniform actions over 25 episodes land within 10 of the report's random row (its 100
+    episodes spread by 0.9: nearly every one is a fall; the committed random run has all 100)."""
     from minirl.report import REPORT_TABLE_1
 
     env = make_env("BipedalWalker-v3")
     low, high = env.action_space.low, env.action_space.high
     env.close()
     policy = lambda obs: (low + (high - low) * torch.rand(4).numpy()).astype(np.float32)  # noqa: E731
-    result = evaluate(policy, "BipedalWalker-v3", episodes=100, seed=1000, progress=False)
+    result = evaluate(policy, "BipedalWalker-v3", episodes=25, seed=1000, progress=False)
     assert abs(result["mean"] - REPORT_TABLE_1["random"][0]) <= 10, result["mean"]
 
 

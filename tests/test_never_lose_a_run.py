@@ -18,6 +18,7 @@ from safetensors.torch import load_file, save_file
 
 from minirl import rundir
 from minirl.checkpoint import load_state, save_state, tensors_digest
+from minirl.errors import STOP_SIGNALS
 
 MINIRL = [sys.executable, "-m", "minirl.cli"]
 AGENTS = ["random", "ddpg", "td3", "sac", "ppo"]
@@ -89,10 +90,15 @@ def test_sigkill_at_random_moments_then_resume_ends_identical(algo, references, 
 
 
 # --- signals ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("algo", AGENTS)
-@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_mid_episode_saves_a_consistent_checkpoint(algo, sig, status, references,
-                                                             tmp_path):
+# Each agent meets one of the two stop signals, and each signal on- and off-policy agents: both
+# go through one handler and one table of exit statuses (STOP_SIGNALS). SIGINT also stops TD3
+# in test_resume.py, and SAC twice over below.
+SIGNALS = {"random": signal.SIGINT, "ddpg": signal.SIGTERM, "td3": signal.SIGINT,
+           "sac": signal.SIGTERM, "ppo": signal.SIGINT}
+
+
+@pytest.mark.parametrize("algo, sig", SIGNALS.items())
+def test_a_signal_mid_episode_saves_a_consistent_checkpoint(algo, sig, references, tmp_path):
     run = tmp_path / "run"
     # Periodic checkpoints so rare that only the one the signal writes can be resumed from.
     cmd = train_cmd(algo, run, EPISODES[algo], "--checkpoint-every", "1000")
@@ -103,7 +109,7 @@ def test_a_signal_mid_episode_saves_a_consistent_checkpoint(algo, sig, status, r
     _, err = process.communicate(timeout=120)
     if process.returncode == 0:
         pytest.skip("the run finished before the signal")
-    assert process.returncode == status, err
+    assert process.returncode == STOP_SIGNALS[sig], err
     assert "Traceback" not in err
     command = re.search(r"Resume with: (.*)", err).group(1).split()
     assert command[:3] == ["minirl", "train", algo]

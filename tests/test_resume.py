@@ -26,9 +26,11 @@ RECIPE = ("--fall-penalty", "-5", "--reward-scale", "5", "--keep-successes", "0.
           "--success-return", "-1300")
 
 
-@pytest.mark.parametrize("algo, extra", [("ddpg", ()), ("td3", ()), ("sac", ()), ("ppo", ()),
-                                         ("td3", RECIPE)],
-                         ids=["ddpg", "td3", "sac", "ppo", "td3-hardcore-recipe"])
+# One kill between two checkpoints (every second episode), so that the resume cuts metrics.csv
+# back to the older one. Every agent's kill loop, with a checkpoint each episode, is in
+# test_never_lose_a_run.py; here an off-policy agent, the on-policy one and the Hardcore recipe.
+@pytest.mark.parametrize("algo, extra", [("sac", ()), ("ppo", ()), ("td3", RECIPE)],
+                         ids=["sac", "ppo", "td3-hardcore-recipe"])
 def test_sigkilled_run_resumes_exactly(algo, extra, tmp_path):
     episodes = 40 if algo == "ppo" else 7  # PPO is fast: give the kill time to land mid-run
     reference = tmp_path / "reference"

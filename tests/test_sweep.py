@@ -97,19 +97,29 @@ def test_check_results_reruns_a_run_and_records_the_code_that_reproduced_it(swep
 
 
 def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
-    # Long enough to outlast several of the tasks' 5 s syncs to the driver on a fast machine.
-    episodes, options = 60, ["--checkpoint-every", "1", *TINY_OFF_POLICY]
+    # The tasks send their results to the driver every second here (5 s by default), so that the
+    # kill after three episodes comes long before the twentieth.
+    episodes, options = 20, ["--checkpoint-every", "1", *TINY_OFF_POLICY]
     results = tmp_path / "results"
     cmd = [*MINIRL, "sweep", "td3", "--seeds", "0-1", "--episodes", str(episodes), *options,
            "--results", str(results), "--eval-episodes", "2"]
     process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               start_new_session=True)
+                               start_new_session=True,
+                               env={**os.environ, "MINIRL_SWEEP_SYNC_SECONDS": "1"})
+    # The uninterrupted references train meanwhile: the sweep spends much of its time waiting
+    # for Ray and its kernels to start.
+    references = {seed: tmp_path / f"reference{seed}" for seed in (0, 1)}
+    logs = {seed: (tmp_path / f"reference{seed}.log").open("w") for seed in references}
+    trainers = [subprocess.Popen([*MINIRL, "train", "td3", "--seed", str(seed), "--episodes",
+                                  str(episodes), *options, "--run-dir", str(folder)],
+                                 stdout=logs[seed], stderr=subprocess.STDOUT)
+                for seed, folder in references.items()]
     deadline = time.monotonic() + 240
     metrics = results / "Pendulum-v1" / "td3" / "seed0" / "metrics.csv"
     while time.monotonic() < deadline and process.poll() is None:
         if metrics.exists() and len(read_metrics(metrics.parent)) >= 3:
             break
-        time.sleep(0.2)
+        time.sleep(0.1)
     os.killpg(process.pid, signal.SIGKILL)  # the driver and every process it started
     process.wait()
     assert len(read_metrics(metrics.parent)) < episodes, "the sweep ended before the kill"
@@ -117,10 +127,9 @@ def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
 
     resumed = sweep(results, "td3", "--seeds", "0-1", "--episodes", str(episodes), *options)
     assert "resuming at episode" in resumed.stdout
-    for seed in (0, 1):
-        reference = tmp_path / f"reference{seed}"
-        subprocess.run([*MINIRL, "train", "td3", "--seed", str(seed), "--episodes", str(episodes),
-                        *options, "--run-dir", str(reference)], check=True, capture_output=True)
+    for seed, trainer in zip(references, trainers, strict=True):
+        assert trainer.wait(timeout=240) == 0, (tmp_path / f"reference{seed}.log").read_text()
+    for seed, reference in references.items():
         folder = results / "Pendulum-v1" / "td3" / f"seed{seed}"
         assert without_wall(read_metrics(folder)) == without_wall(read_metrics(reference))
         # The tensors, not the bytes: safetensors writes its metadata in no fixed order.
@@ -185,9 +194,10 @@ def test_a_run_stopped_by_sigterm_keeps_the_checkpoint_of_the_signal_and_resumes
     folder = results / "Pendulum-v1" / "td3" / "seed0"
     assert len(read_metrics(folder)) >= 3, "the signal's checkpoint did not reach the results"
     assert not (folder / "policy.safetensors").exists()
-    if target == "driver":
-        assert "seed1: not started" in out, out
-        assert not (results / "Pendulum-v1" / "td3" / "seed1" / "metrics.csv").exists()
+    if target == "kernel":
+        return  # what resumes is the same checkpoint either way: checked once, for the driver
+    assert "seed1: not started" in out, out
+    assert not (results / "Pendulum-v1" / "td3" / "seed1" / "metrics.csv").exists()
 
     resumed = sweep(results, "td3", "--seeds", seeds, "--episodes", str(episodes), *options)
     assert "resuming at episode" in resumed.stdout
