@@ -49,8 +49,13 @@ install-venv:
 
 test: unit chapters
 
+# Tests run on every core (pytest-xdist), each test file in one worker: the files' shared
+# fixtures are built once, and their tests run in order. TEST_JOBS=1 runs them in this process.
+TEST_JOBS ?= auto
+PARALLEL = $(if $(filter 1,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadfile)
+
 unit: $(STAMP)
-	$(BIN)/python -m pytest --durations=12 tests
+	$(BIN)/python -m pytest $(PARALLEL) --durations=12 tests
 
 # The quick loop after editing one agent (src/minirl/$(ALGO).py): its tests (tests/test_$(ALGO).py:
 # one per idea of the algorithm, then a short learning test on Pendulum) and its chapter with fast
@@ -69,7 +74,7 @@ check: $(STAMP)
 chapters: $(STAMP)
 	rm -rf $(CHAPTER_TESTS)
 	$(BIN)/python tests/prepare_chapters.py $(CHAPTER_TESTS)
-	$(BIN)/python -m pytest --nbval-lax --nbval-cell-timeout=900 -p no:cacheprovider $(CHAPTER_TESTS)
+	$(BIN)/python -m pytest $(PARALLEL) --nbval-lax --nbval-cell-timeout=900 -p no:cacheprovider $(CHAPTER_TESTS)
 
 # book/build.py runs jupyter-book with warnings as errors, printing one line per chapter (its
 # whole output goes to build/book.log, and is printed when the build fails).

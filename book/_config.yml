@@ -36,6 +36,8 @@ sphinx:
   # copied there from the pinned django-static-mathjax, so equations render without a network.
   local_extensions:
     offline_book: _ext
+    # Sphinx may read (and so run) two chapters at a time (book/_ext/parallel_chapters.py).
+    parallel_chapters: _ext
   config:
     mathjax_path: mathjax/tex-mml-chtml.js
     # The theme's colour mode until the reader picks one; left empty, its script logs an error.

@@ -1,6 +1,7 @@
 """`make book`, quietly: Jupyter Book's build with one line per chapter instead of its chatter.
 
-Runs `jupyter-book build book --warningiserror --keep-going` (warnings stay errors) and keeps its
+Runs `jupyter-book build book --warningiserror --keep-going` (warnings stay errors), reading the
+chapters in parallel (see PARALLEL_JUPYTER_BOOK), and keeps its
 whole output in build/book.log. While it runs, it prints one line per chapter notebook: run now,
 with the seconds it took, or taken from the execution cache, with the seconds it took when it
 ran. When the build fails, it prints the whole log except the kernels' "running over TCP without
@@ -25,6 +26,15 @@ NOISE = re.compile(r"Kernel is running over TCP without encryption")
 # myst-nb's messages, each prefixed with the notebook's path by Sphinx.
 RAN = re.compile(r"^(?P<path>\S+): Executed notebook in (?P<seconds>[\d.]+) seconds")
 CACHED = re.compile(r"^(?P<path>\S+): Using cached notebook: ID=(?P<id>\d+)")
+
+
+# Jupyter Book 1's command line builds with one Sphinx process, though its build_sphinx takes
+# `jobs`: with two, Sphinx reads (and myst-nb runs) two chapters at a time. This runs the command
+# line with `jobs` set, the first argument (MINIRL_BOOK_JOBS, by default the cores we may use).
+PARALLEL_JUPYTER_BOOK = (
+    "import functools, sys; import jupyter_book.sphinx as sphinx; "
+    "sphinx.build_sphinx = functools.partial(sphinx.build_sphinx, jobs=int(sys.argv.pop(1))); "
+    "from jupyter_book.cli.main import main; sys.argv[0] = 'jupyter-book'; main()")
 
 
 def cached_seconds(cache_dir: Path, record_id: int) -> float | None:
@@ -66,8 +76,9 @@ def main(argv: list[str]) -> int:
         del options[at:at + 2]
     output = Path(options[options.index("--path-output") + 1]) if "--path-output" in options else book
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    jupyter_book = Path(sys.executable).parent / "jupyter-book"
-    command = [str(jupyter_book), "build", str(book), "--warningiserror", "--keep-going", *options]
+    jobs = os.environ.get("MINIRL_BOOK_JOBS") or str(len(os.sched_getaffinity(0)))
+    command = [sys.executable, "-c", PARALLEL_JUPYTER_BOOK, jobs, "build", str(book),
+               "--warningiserror", "--keep-going", *options]
     start = time.monotonic()
     lines = []
     with open(log_path, "w") as log, subprocess.Popen(
