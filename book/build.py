@@ -37,6 +37,14 @@ PARALLEL_JUPYTER_BOOK = (
     "from jupyter_book.cli.main import main; sys.argv[0] = 'jupyter-book'; main()")
 
 
+def create_execution_cache(cache_dir: Path) -> None:
+    """Create myst-nb's execution cache (a SQLite database) before Sphinx forks its readers:
+    two of them creating it at once fail with "table nbcache already exists"."""
+    from jupyter_cache import get_cache
+
+    get_cache(str(cache_dir)).db  # noqa: B018 (the property creates the database)
+
+
 def cached_seconds(cache_dir: Path, record_id: int) -> float | None:
     """How long the cached notebook `record_id` ran when it was cached (None when unknown)."""
     try:
@@ -77,6 +85,7 @@ def main(argv: list[str]) -> int:
     output = Path(options[options.index("--path-output") + 1]) if "--path-output" in options else book
     log_path.parent.mkdir(parents=True, exist_ok=True)
     jobs = os.environ.get("MINIRL_BOOK_JOBS") or str(len(os.sched_getaffinity(0)))
+    create_execution_cache(output / "_build" / ".jupyter_cache")
     command = [sys.executable, "-c", PARALLEL_JUPYTER_BOOK, jobs, "build", str(book),
                "--warningiserror", "--keep-going", *options]
     start = time.monotonic()

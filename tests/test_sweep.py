@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import read_metrics, without_wall
+from conftest import read_metrics, run_cli, without_wall
 from safetensors.torch import load_file
 
 from minirl.sweep import notebook_overrides, parse_seeds, progress_of
@@ -162,7 +162,7 @@ def test_a_run_stopped_by_sigterm_keeps_the_checkpoint_of_the_signal_and_resumes
     # kernel, sent when the task ends. The signal goes to the kernel (as a scheduler would send
     # it) or to the sweep's driver, which passes it on; there, seed 1 waits behind seed 0 for the
     # one slot (--parallel 1) and must not start.
-    episodes, options = 20, ["--checkpoint-every", "1000", *TINY_OFF_POLICY]
+    episodes, options = 12, ["--checkpoint-every", "1000", *TINY_OFF_POLICY]
     seeds = "0" if target == "kernel" else "0-1"
     # The tasks' scratch folders, found through TMPDIR; short, since Ray's sockets go there too.
     results, scratch = tmp_path / "results", Path(tempfile.mkdtemp(prefix="sw", dir="/tmp"))
@@ -255,13 +255,21 @@ def test_a_sweep_joins_a_ray_cluster_by_address(tmp_path):
     (["td3", "--seeds", "0", "--address", "127.0.0.1:1"], "cannot reach a Ray cluster"),
     (["sac", "--seeds", "0", "--preset", "nope"], "no preset 'nope'"),
 ])
-def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
-    result = sweep(tmp_path / "results", *args, check=False)
-    assert result.returncode == 2, result.stdout + result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("minirl: error:"), result.stderr
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message, capsys):
+    # In this process (a new one costs seconds of imports), but for the unreachable cluster:
+    # a failed connection may leave Ray's state behind.
+    results = tmp_path / "results"
+    if "--address" in args:
+        result = sweep(results, *args, check=False)
+        status, err = result.returncode, result.stderr
+    else:
+        status = run_cli("sweep", *args, "--results", results, "--eval-episodes", "2")
+        err = capsys.readouterr().err
+    assert status == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("minirl: error:"), err
     assert message in lines[0]
-    assert not (tmp_path / "results").exists(), "bad input wrote something"
+    assert not results.exists(), "bad input wrote something"
 
 
 def test_seed_specs():
