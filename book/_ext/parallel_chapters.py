@@ -27,6 +27,13 @@ def declare_parallel_safe(app) -> None:
             extension.parallel_read_safe = True
 
 
+def deal_alternately(app, env, docnames: list[str]) -> None:
+    """Sphinx hands each reader a run of consecutive documents, and the long chapters (tabular,
+    TD3, SAC, PPO: a live training run each) sit next to each other: dealt alternately, each
+    reader gets a share of them."""
+    docnames[:] = docnames[0::2] + docnames[1::2]
+
+
 def merge_nothing(domain, docnames, otherdata) -> None:
     """ProofDomain's data holds only what every Domain has; sphinx-proof merges its proofs."""
 
@@ -37,4 +44,5 @@ def setup(app):
     if "merge_domaindata" not in ProofDomain.__dict__:
         ProofDomain.merge_domaindata = merge_nothing
     app.connect("builder-inited", declare_parallel_safe)
+    app.connect("env-before-read-docs", deal_alternately)
     return {"parallel_read_safe": True, "parallel_write_safe": True}
