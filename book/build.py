@@ -1,12 +1,11 @@
 """`make book`, quietly: Jupyter Book's build with one line per chapter instead of its chatter.
 
 Runs `jupyter-book build book --warningiserror --keep-going` (warnings stay errors), reading the
-chapters in parallel (see PARALLEL_JUPYTER_BOOK), and keeps its
-whole output in build/book.log. While it runs, it prints one line per chapter notebook: run now,
-with the seconds it took, or taken from the execution cache, with the seconds it took when it
-ran. When the build fails, it prints the whole log except the kernels' "running over TCP without
-encryption" warnings, so that errors and tracebacks show in full. Its exit status is Jupyter
-Book's.
+chapters in parallel (see PARALLEL_JUPYTER_BOOK), and keeps its whole output in build/book.log.
+While it runs, it prints one line per chapter notebook: run now, with the seconds it took, or taken
+from the execution cache, with the seconds it took when it ran. When the build fails, it prints the
+whole log except the kernels' "running over TCP without encryption" warnings, so that errors and
+tracebacks show in full. Its exit status is Jupyter Book's.
 
     python book/build.py [BOOK_DIR] [--log FILE] [JUPYTER_BOOK_OPTION ...]
 
@@ -37,6 +36,11 @@ PARALLEL_JUPYTER_BOOK = (
     "from jupyter_book.cli.main import main; sys.argv[0] = 'jupyter-book'; main()")
 
 
+def execution_cache(output: Path) -> Path:
+    """Where myst-nb keeps its execution cache for a book built into `output`/_build."""
+    return output / "_build" / ".jupyter_cache"
+
+
 def create_execution_cache(cache_dir: Path) -> None:
     """Create myst-nb's execution cache (a SQLite database) before Sphinx forks its readers:
     two of them creating it at once fail with "table nbcache already exists"."""
@@ -61,7 +65,7 @@ def chapter_line(line: str, book: Path, output: Path) -> str | None:
         seconds = float(match["seconds"])
         return f"book: {name(match['path'], book):32s} ran     {seconds:6.1f} s"
     if match := CACHED.match(line):
-        seconds = cached_seconds(output / "_build" / ".jupyter_cache", int(match["id"]))
+        seconds = cached_seconds(execution_cache(output), int(match["id"]))
         took = f"{seconds:6.1f} s when it ran" if seconds is not None else ""
         return f"book: {name(match['path'], book):32s} cached  {took}"
     return None
@@ -85,7 +89,7 @@ def main(argv: list[str]) -> int:
     output = Path(options[options.index("--path-output") + 1]) if "--path-output" in options else book
     log_path.parent.mkdir(parents=True, exist_ok=True)
     jobs = os.environ.get("MINIRL_BOOK_JOBS") or str(len(os.sched_getaffinity(0)))
-    create_execution_cache(output / "_build" / ".jupyter_cache")
+    create_execution_cache(execution_cache(output))
     command = [sys.executable, "-c", PARALLEL_JUPYTER_BOOK, jobs, "build", str(book),
                "--warningiserror", "--keep-going", *options]
     start = time.monotonic()

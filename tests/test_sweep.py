@@ -109,11 +109,13 @@ def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
     # The uninterrupted references train meanwhile: the sweep spends much of its time waiting
     # for Ray and its kernels to start.
     references = {seed: tmp_path / f"reference{seed}" for seed in (0, 1)}
-    logs = {seed: (tmp_path / f"reference{seed}.log").open("w") for seed in references}
-    trainers = [subprocess.Popen([*MINIRL, "train", "td3", "--seed", str(seed), "--episodes",
-                                  str(episodes), *options, "--run-dir", str(folder)],
-                                 stdout=logs[seed], stderr=subprocess.STDOUT)
-                for seed, folder in references.items()]
+    logs = {seed: tmp_path / f"reference{seed}.log" for seed in references}
+    trainers = {}
+    for seed, folder in references.items():
+        with logs[seed].open("w") as log:  # the child keeps its own copy of the file
+            trainers[seed] = subprocess.Popen(
+                [*MINIRL, "train", "td3", "--seed", str(seed), "--episodes", str(episodes),
+                 *options, "--run-dir", str(folder)], stdout=log, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 240
     metrics = results / "Pendulum-v1" / "td3" / "seed0" / "metrics.csv"
     while time.monotonic() < deadline and process.poll() is None:
@@ -127,8 +129,8 @@ def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
 
     resumed = sweep(results, "td3", "--seeds", "0-1", "--episodes", str(episodes), *options)
     assert "resuming at episode" in resumed.stdout
-    for seed, trainer in zip(references, trainers, strict=True):
-        assert trainer.wait(timeout=240) == 0, (tmp_path / f"reference{seed}.log").read_text()
+    for seed, trainer in trainers.items():
+        assert trainer.wait(timeout=240) == 0, logs[seed].read_text()
     for seed, reference in references.items():
         folder = results / "Pendulum-v1" / "td3" / f"seed{seed}"
         assert without_wall(read_metrics(folder)) == without_wall(read_metrics(reference))
