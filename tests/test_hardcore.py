@@ -15,7 +15,7 @@ import pytest
 
 from minirl import algorithms, code_identity, hardcore, random_agent, rundir, sweep
 from minirl.envs import FALL_REWARD, make_env, training_reward
-from minirl.report import HARDCORE_ENV_ID, REPORT_HARDCORE_STOPPED_AT
+from minirl.report import HARDCORE_ENV_ID, REPORT_HARDCORE_STOPPED_AT, load_agents
 
 ROOT = Path(__file__).resolve().parents[1]
 STANDARD = "BipedalWalker-v3"
@@ -77,9 +77,9 @@ def fake_results(root: Path) -> Path:
                  steps_per_episode=1000, hours=6.0)
     fake_run(hard / "td3_hardcore", "td3", 3, eval_mean=None, config=recipe_config(),
              finished=False, hours=2.0)
-    for seed, mean in enumerate((100.0, 120.0, 90.0)):
-        fake_run(hard / "td3_hardcore-no-keep", "td3", seed, eval_mean=mean,
-                 config=recipe_config(keep_successes=1.0), hours=6.0)
+    for seed, mean in enumerate((100.0, 120.0, 90.0)):  # as far as the recipe's runs here
+        fake_run(hard / "td3_hardcore-no-keep", "td3", seed, eval_mean=mean, steps_per_episode=1000,
+                 config=recipe_config(keep_successes=1.0, total_steps=60 * 1000), hours=3.0)
     return root
 
 
@@ -187,6 +187,8 @@ def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
     assert numbers["std"] == pytest.approx(30.0)
     assert numbers["iqm low"] <= numbers["iqm"] <= numbers["iqm high"]
     assert numbers["core-hours"] == pytest.approx(3 * 6.0 + 2.0)  # every run, finished or not
+    # 20 core-hours for 3 x 60,000 + 30,000 steps: twelve runs of 2M steps at that pace
+    assert hardcore.full_ablation_cost(recipe) == "about 2286 core-hours at the pace of the recipe's runs"
     text = hardcore.recipe_summary(recipe, reps=500)
     assert "280.0 ± 30.0" in text and "above the zoo's TQC (235.2), by 44.8" in text
     assert "below the solved threshold (300), by 20.0" in text and "1 of 3 agents reach 300" in text
@@ -204,14 +206,29 @@ def test_ablations_are_found_by_name_and_set_against_the_recipe(tmp_path):
     recipe, ablations = hardcore.recipe_runs(root), hardcore.ablation_runs(root)
     assert [a.variant for a in ablations] == ["hardcore-no-keep"]
     assert hardcore.changes_from_recipe(ablations[0].agents[0].config) == {"keep_successes": 1.0}
+    # both over their 60 episodes to step 60,000, on the seeds both have (recipe's seed 3 has
+    # not got there): a straight line from -110 to M has mean (M - 110) / 2 -> 85 and -3.3
     table = hardcore.ablation_table(recipe, ablations, reps=500)
-    assert table.loc["hardcore-no-keep", "recipe − ablation"] == "+176.7"
-    assert table.loc["hardcore-no-keep", "P(recipe > ablation) [95% CI]"].startswith("1.00")
+    row = table.loc["hardcore-no-keep"]
+    assert row["budget (steps)"] == "60,000" and row["seeds compared"] == "seeds 0-2"
+    assert row["training return: recipe"] == "85.0 ± 15.0" and row["recipe − ablation"] == "+88.3"
+    assert row["evaluated at its budget"] == "103.3 ± 15.3 (3 agents (seeds 0-2))"
+    assert row["P(recipe > ablation) [95% CI]"].startswith("1.00")
     text = hardcore.ablation_summary(recipe, ablations, reps=500)
-    assert text.startswith("Turning off keep (the buffer keeps mostly the episodes that went "
-                           "wrong) moves the mean by -176.7.")
+    assert text.startswith("Measured as the mean training return of the last 100 episodes by step "
+                           "60,000, on seeds 0-2: turning off keep (the buffer keeps mostly the "
+                           "episodes that went wrong) moves the mean by -88.3.")
     assert "hardcore-no-keep" not in text.split("Not measured yet")[1]
     assert hardcore.ablation_command(hardcore.INGREDIENTS[0]) in text
+
+
+def test_a_run_is_compared_only_where_it_has_got_to(tmp_path):
+    run = fake_run(tmp_path, "td3", 0, eval_mean=280.0, steps_per_episode=1000)
+    (agent,) = load_agents(run.parent)
+    first_half = np.linspace(-110, 280, 60)[:30]  # episodes ending by step 30,000
+    assert hardcore.return_before(agent, 30_000) == pytest.approx(first_half.mean())
+    assert hardcore.return_before(agent, 30_000, episodes=10) == pytest.approx(first_half[-10:].mean())
+    assert np.isnan(hardcore.return_before(agent, 60_001))  # the run stops at step 60,000
 
 
 @pytest.mark.parametrize("ingredient", hardcore.INGREDIENTS, ids=lambda i: i.name)
@@ -227,6 +244,7 @@ def test_each_ablation_command_turns_off_exactly_its_ingredient(ingredient):
     config = dataclasses.asdict(specs[0].config())
     changed = hardcore.changes_from_recipe(config)
     assert set(changed) == set(ingredient.fields)
+    assert config["total_steps"] == hardcore.ABLATION_STEPS
     report_td3 = algorithms.get("td3").Config()
     for name, value in changed.items():
         if name == "fall_penalty":  # -100 is the environment's own fall: the default's None
@@ -292,5 +310,5 @@ def test_the_chapter_runs_on_fake_results(tmp_path):
     outputs = json.dumps([cell.get("outputs", []) for cell in notebook.cells], ensure_ascii=False)
     assert "Traceback" not in outputs
     assert "280.0 ± 30.0" in outputs  # the recipe's row, in its sentence and in the closing note
-    assert "Turning off keep (" in outputs
+    assert "turning off keep (" in outputs
     assert "no run committed yet" not in outputs

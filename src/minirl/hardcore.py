@@ -43,11 +43,17 @@ TRANSFER_ALGORITHMS = ("random", "ddpg", "td3", "sac", "ppo")  # the report's ag
 TRANSFER_COMMAND = "make hardcore-transfer"
 BASELINE = ("sac", "report-hardcore")  # (algorithm, preset): the report's Table 4
 RECIPE = ("td3", "hardcore")  # (algorithm, preset): our recipe, after TD3-FORK
-RECIPE_SEEDS = "0-2"  # the issue asks for at least three seeds of the recipe
+RECIPE_SEEDS = range(3)  # the issue asks for at least three seeds of the recipe
+RECIPE_SEEDS_OPTION = f"{RECIPE_SEEDS[0]}-{RECIPE_SEEDS[-1]}"  # as `--seeds` takes them
 ABLATION_PREFIX = "hardcore-no-"  # variant hardcore-no-<ingredient>: the recipe without it
+# An ablation trains half the recipe's budget: four ingredients on the recipe's three seeds at
+# the full 2M steps would be about 60 core-hours on this project's two cores. Each ablation is
+# set against the same seeds of the recipe at the same step, on their training curves.
+ABLATION_STEPS = 1_000_000
+ABLATION_WINDOW = 100  # training episodes before that step whose mean return compares the runs
 BASELINE_COMMAND = (f"minirl sweep {BASELINE[0]} --preset {BASELINE[1]} --seeds 0 "
                     f"--episodes {REPORT_HARDCORE_STOPPED_AT}")
-RECIPE_COMMAND = f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --seeds {RECIPE_SEEDS}"
+RECIPE_COMMAND = f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --seeds {RECIPE_SEEDS_OPTION}"
 
 
 @dataclass(frozen=True)
@@ -591,7 +597,7 @@ def ablation_command(ingredient: Ingredient) -> str:
     options = " ".join(f"--{name.replace('_', '-')} {_option(value)}"
                        for name, value in ingredient_off(ingredient).items())
     return (f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --variant {ingredient.variant} "
-            f"{options} --seeds {RECIPE_SEEDS}")
+            f"{options} --total-steps {ABLATION_STEPS} --seeds {RECIPE_SEEDS_OPTION}")
 
 
 def preset_changes(algo: str, preset: str) -> str:
@@ -632,15 +638,16 @@ def ingredients_table() -> pd.DataFrame:
 
 LOCATION_FIELDS = {"seed", "run_dir", "checkpoint_every", "device", "torch_threads",
                    "stop_after_episodes", "flush_denormal"}
+BUDGET_FIELDS = {"episodes", "total_steps"}  # how long a run trains, shown as its own column
 
 
 def changes_from_recipe(config: dict) -> dict:
     """The fields of a run's config that differ from the recipe's, leaving out where and how it
-    ran (seed, folder, threads)."""
+    ran (seed, folder, threads) and how long (its budget)."""
     recipe = recipe_values()
     changes = {}
     for name, value in config.items():
-        if name in LOCATION_FIELDS or name not in recipe:
+        if name in LOCATION_FIELDS | BUDGET_FIELDS or name not in recipe:
             continue
         ours = list(recipe[name]) if isinstance(recipe[name], tuple) else recipe[name]
         if ours != value:
@@ -648,26 +655,82 @@ def changes_from_recipe(config: dict) -> dict:
     return changes
 
 
+def budget_of(runs: AlgorithmRuns) -> int:
+    """The environment steps a group of runs trains for: its step budget, else its longest run."""
+    steps = runs.agents[0].config.get("total_steps")
+    return int(steps) if steps else int(max(a.metrics["env_steps"].iloc[-1] for a in runs.agents))
+
+
+def full_ablation_cost(recipe: AlgorithmRuns) -> str:
+    """What every ablation at the recipe's full budget would cost, at the recipe's measured pace:
+    "about 61 core-hours at the pace of the recipe's runs"."""
+    steps = sum(int(a.metrics["env_steps"].iloc[-1]) for a in recipe.agents)
+    if not steps:
+        return "many hours of this project's two cores"
+    runs = len(INGREDIENTS) * len(RECIPE_SEEDS)
+    hours = core_hours(recipe) / steps * recipe_values()["total_steps"] * runs
+    return f"about {hours:.0f} core-hours at the pace of the recipe's runs"
+
+
+def return_before(agent, steps: int, episodes: int = ABLATION_WINDOW) -> float:
+    """The mean training return (the environment's own reward) of the last `episodes` episodes
+    that ended by environment step `steps`; NaN while the run has not got that far."""
+    m = agent.metrics
+    if int(m["env_steps"].iloc[-1]) < steps:
+        return float("nan")
+    return float(m.loc[m["env_steps"] <= steps, "return"].tail(episodes).mean())
+
+
+@dataclass
+class Comparison:
+    """An ablation against the recipe at the ablation's budget, on the seeds both have there."""
+
+    steps: int
+    seeds: list[int]
+    recipe: np.ndarray  # per seed: return_before(steps) of the recipe's run ...
+    ablation: np.ndarray  # ... and of the ablation's
+
+    @property
+    def difference(self) -> float:
+        return float(self.recipe.mean() - self.ablation.mean())
+
+
+def compare_with_recipe(recipe: AlgorithmRuns, runs: AlgorithmRuns) -> Comparison:
+    steps = budget_of(runs)
+    ours = {a.seed: return_before(a, steps) for a in recipe.agents}
+    theirs = {a.seed: return_before(a, steps) for a in runs.agents}
+    seeds = sorted(s for s in ours.keys() & theirs.keys()
+                   if np.isfinite(ours[s]) and np.isfinite(theirs[s]))
+    return Comparison(steps, seeds, np.array([ours[s] for s in seeds]),
+                      np.array([theirs[s] for s in seeds]))
+
+
+def _window_text(steps: int) -> str:
+    return f"mean training return of the last {ABLATION_WINDOW} episodes by step {steps:,}"
+
+
 def ablation_table(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                    reps: int = stats.INTERVAL_REPS, seed: int = 0) -> pd.DataFrame:
     """Each committed ablation against the recipe: what it changes (read from its runs' config),
-    its agents' mean and IQM, the difference of means, and P(recipe > ablation) with its 95%
-    interval over agents."""
+    its budget and its own evaluation there, then both groups' training return just before that
+    budget on the seeds both reached it with, their difference, and P(recipe > ablation) with
+    its 95% interval over those seeds."""
     rows = []
     for runs in ablations:
         changes = changes_from_recipe(runs.agents[0].config)
+        c = compare_with_recipe(recipe, runs)
         row = {"ablation": runs.variant,
                "changes": ", ".join(f"{k} = {_option(v)}" for k, v in changes.items()) or "nothing",
-               "agents": len(runs.evaluated)}
-        if runs.evaluated:
-            numbers = group_numbers(runs, reps, seed)
-            row["mean ± std between agents"] = _mean_std(runs.eval_means)
-            row["IQM"] = f"{numbers['iqm']:.1f}"
-            if recipe.evaluated:
-                row["recipe − ablation"] = f"{recipe.eval_means.mean() - numbers['mean']:+.1f}"
-                p, low, high = stats.improvement_interval(recipe.eval_means, runs.eval_means,
-                                                          reps=reps, seed=seed)
-                row["P(recipe > ablation) [95% CI]"] = f"{p:.2f} [{low:.2f}, {high:.2f}]"
+               "budget (steps)": f"{c.steps:,}",
+               "evaluated at its budget": (f"{_mean_std(runs.eval_means)} ({runs.describe_agents()})"
+                                           if runs.evaluated else "–"),
+               "seeds compared": seeds_label(c.seeds) if c.seeds else "none yet"}
+        if c.seeds:
+            row["training return: recipe"] = _mean_std(c.recipe)
+            row["training return: ablation"] = _mean_std(c.ablation)
+            row["recipe − ablation"] = f"{c.difference:+.1f}"
+            p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
+            row["P(recipe > ablation) [95% CI]"] = f"{p:.2f} [{low:.2f}, {high:.2f}]"
         rows.append(row)
     return pd.DataFrame(rows).set_index("ablation").fillna("–") if rows else pd.DataFrame()
 
@@ -686,36 +749,34 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     done = {runs.variant for runs in ablations}
     missing = [i for i in INGREDIENTS if i.variant not in done]
     text = []
-    if ablations and not recipe.evaluated:
-        text.append("Without an evaluated agent of the recipe there is nothing to compare the "
-                    "ablations with yet.")
-    evaluated = [runs for runs in ablations if runs.evaluated]
-    if recipe.evaluated and evaluated:
-        base = recipe.eval_means.mean()
-        losses = sorted(((base - runs.eval_means.mean(), runs) for runs in evaluated),
-                        key=lambda pair: -pair[0])
-        loss, worst = losses[0]
-        p, low, high = stats.improvement_interval(recipe.eval_means, worst.eval_means, reps=reps,
-                                                  seed=seed)
-        text.append(f"Turning off {_ingredient_text(worst.variant)} "
-                    + ("costs the most: it moves" if len(losses) > 1 else "moves")
-                    + f" the mean by {-loss:+.1f}. "
-                    + ("Even with the agents drawn again, a recipe agent beats an agent of this "
-                       f"ablation more often than not (P = {p:.2f}, interval [{low:.2f}, {high:.2f}])."
+    compared = [(compare_with_recipe(recipe, runs), runs) for runs in ablations]
+    compared = sorted(((c, runs) for c, runs in compared if c.seeds), key=lambda p: -p[0].difference)
+    if ablations and not compared:
+        text.append("No ablation and run of the recipe have reached the same step on the same "
+                    "seed yet, so there is nothing to compare.")
+    if compared:
+        c, worst = compared[0]
+        p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
+        text.append(f"Measured as the {_window_text(c.steps)}, on {seeds_label(c.seeds)}: "
+                    f"turning off {_ingredient_text(worst.variant)} "
+                    + ("costs the most: it moves" if len(compared) > 1 else "moves")
+                    + f" the mean by {-c.difference:+.1f}. "
+                    + ("Even with the seeds drawn again, the recipe's run beats this ablation's "
+                       f"more often than not (P = {p:.2f}, interval [{low:.2f}, {high:.2f}])."
                        if low > 0.5 else
-                       f"With these few agents that is not a sure difference: P(recipe > ablation) "
+                       f"With so few seeds that is not a sure difference: P(recipe > ablation) "
                        f"is {p:.2f} with an interval of [{low:.2f}, {high:.2f}], which reaches "
                        "down to one half."))
-        if len(losses) > 1:
+        if len(compared) > 1:
             text.append("The others move it by " + join_names(
-                f"{-d:+.1f} ({runs.variant[len(ABLATION_PREFIX):]})" for d, runs in losses[1:]) + ".")
+                f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]})"
+                for c, runs in compared[1:]) + ".")
     if missing:
         commands = "; ".join(f"without {i.name}, `{ablation_command(i)}`" for i in missing)
         text.append(("No ablation is committed yet. Each" if not ablations else
                      f"Not measured yet: {join_names(i.name for i in missing)}. Each")
                     + " would train the recipe with one ingredient set back to the report's "
-                    "settings, on the recipe's seeds, and set its agents' evaluations beside the "
-                    f"recipe's: {commands}.")
+                    f"settings, on the recipe's seeds, for {ABLATION_STEPS:,} steps: {commands}.")
     return " ".join(text)
 
 
