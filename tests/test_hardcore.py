@@ -191,6 +191,7 @@ def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
     assert hardcore.full_ablation_cost(recipe) == "about 2286 core-hours at the pace of the recipe's runs"
     text = hardcore.recipe_summary(recipe, reps=500)
     assert "280.0 ± 30.0" in text and "above the zoo's TQC (235.2), by 44.8" in text
+    assert "above the report's SAC (-6.9), by 286.9" in text
     assert "below the solved threshold (300), by 20.0" in text and "1 of 3 agents reach 300" in text
     assert "still training" in text and hardcore.RECIPE_COMMAND in text
     table = hardcore.runs_table([recipe])

@@ -96,6 +96,20 @@ def test_check_results_reruns_a_run_and_records_the_code_that_reproduced_it(swep
     assert verified[0]["episodes"] == 2 and verified[0]["command"].startswith("minirl check-results")
 
 
+def test_check_results_finds_a_variants_runs_in_their_own_folder(tmp_path):
+    from minirl import reproduce, rundir
+
+    run = tmp_path / "Pendulum-v1" / "td3_fast" / "seed0"
+    run.mkdir(parents=True)
+    (run / rundir.CONFIG).write_text(json.dumps({"algo": "td3", "config": {"seed": 0, "episodes": 3}}))
+    (run / rundir.WEIGHTS).write_bytes(b"not read here")
+    specs, verdicts = reproduce.specs_for(tmp_path, "Pendulum-v1", ["td3"], [0, 1], 2, "fast")
+    assert [s.key for s in specs] == ["Pendulum-v1/td3_fast/seed0"]
+    assert specs[0].name == "td3_fast seed0" and verdicts == {"td3_fast seed1": "no committed run"}
+    assert reproduce.specs_for(tmp_path, "Pendulum-v1", ["td3"], [0], 2)[1] == {
+        "td3 seed0": "no committed run"}  # without the variant: results/Pendulum-v1/td3/
+
+
 def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
     # The tasks send their results to the driver every second here (5 s by default), so that the
     # kill after three episodes comes long before the twentieth.

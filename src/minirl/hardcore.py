@@ -514,7 +514,8 @@ def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: i
                     + (f"{row['mean']:.1f} ± {row['std']:.1f} between agents, IQM {row['iqm']:.1f} "
                        f"with a 95% interval of [{row['iqm low']:.1f}, {row['iqm high']:.1f}]."
                        if n > 1 else f"{row['mean']:.1f}, IQM {row['iqm']:.1f}."))
-        for target, name in ((ZOO_TARGET.mean, f"the zoo's {ZOO_TARGET.algorithm} ({ZOO_TARGET.mean:.1f})"),
+        for target, name in ((REPORT_HARDCORE_SAC, f"the report's SAC ({REPORT_HARDCORE_SAC})"),
+                             (ZOO_TARGET.mean, f"the zoo's {ZOO_TARGET.algorithm} ({ZOO_TARGET.mean:.1f})"),
                              (SOLVED, f"the solved threshold ({SOLVED:g})")):
             verb = "above" if row["mean"] > target else "below"
             text.append(f"The mean is {verb} {name}, by {abs(row['mean'] - target):.1f}.")

@@ -1,6 +1,7 @@
 """`minirl check-results`: do the committed runs still come out of today's code?
 
     minirl check-results [ALGO ...] [--episodes N] [--results DIR] [--seeds SPEC] [--env ENV]
+                         [--variant NAME]
 
 For each algorithm's committed runs (seed 0 by default), the sweep trains the same config
 again, with the run's own full budget (so that budget-dependent schedules such as PPO's
@@ -47,12 +48,13 @@ def compare(committed: Path, fresh: Path, n: int) -> str:
 
 
 def specs_for(results: Path, env_id: str, algos: list[str], seeds: list[int],
-              episodes: int) -> tuple[list, dict]:
+              episodes: int, variant: str | None = None) -> tuple[list, dict]:
     specs, verdicts = [], {}
     for algo in algos:
         for seed in seeds:
-            name = f"{algo} seed{seed}"
-            folder = results / env_id / algo / f"seed{seed}"
+            name = f"{algo if variant is None else f'{algo}_{variant}'} seed{seed}"
+            key = run_key(env_id, algo, seed, variant)
+            folder = results / key
             if not (folder / rundir.WEIGHTS).exists():
                 verdicts[name] = "no committed run" if not (folder / rundir.CONFIG).exists() \
                     else "not finished"
@@ -64,8 +66,7 @@ def specs_for(results: Path, env_id: str, algos: list[str], seeds: list[int],
             if gone:
                 verdicts[name] = f"cannot be rerun: the code no longer has {', '.join(gone)}"
                 continue
-            specs.append(RunSpec(algo, values, run_key(env_id, algo, seed), eval_episodes=0,
-                                 stop_after_episodes=episodes))
+            specs.append(RunSpec(algo, values, key, eval_episodes=0, stop_after_episodes=episodes))
     return specs, verdicts
 
 
@@ -86,13 +87,16 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--seeds", default="0", help="the committed seeds rerun, e.g. 0-4 (default 0)")
     parser.add_argument("--results", default="results", help="the committed runs (results/)")
     parser.add_argument("--env", default=DEFAULT_ENV_ID, help=f"their environment ({DEFAULT_ENV_ID})")
+    parser.add_argument("--variant", help="the runs of a variant: results/ENV/ALGO_VARIANT/ (the "
+                        "Hardcore recipe's is `--env BipedalWalkerHardcore-v3 --variant hardcore`)")
     args = parser.parse_args(argv)
     if args.episodes <= 0:
         raise UserError(f"--episodes must be positive, got {args.episodes}")
     for algo in args.algos:
         algorithms.get(algo)
     results = Path(args.results)
-    specs, verdicts = specs_for(results, args.env, args.algos, parse_seeds(args.seeds), args.episodes)
+    specs, verdicts = specs_for(results, args.env, args.algos, parse_seeds(args.seeds), args.episodes,
+                                args.variant)
     shutil.rmtree(SCRATCH, ignore_errors=True)
     log = io.StringIO()  # the sweep's own lines are kept out of the verdict table
     if specs:
