@@ -47,8 +47,8 @@ RECIPE_SEEDS = range(3)  # the issue asks for at least three seeds of the recipe
 RECIPE_SEEDS_OPTION = f"{RECIPE_SEEDS[0]}-{RECIPE_SEEDS[-1]}"  # as `--seeds` takes them
 ABLATION_PREFIX = "hardcore-no-"  # variant hardcore-no-<ingredient>: the recipe without it
 # An ablation trains half the recipe's budget: four ingredients on the recipe's three seeds at
-# the full 2M steps would be about 60 core-hours on this project's two cores. Each ablation is
-# set against the same seeds of the recipe at the same step, on their training curves.
+# the full 2M steps would take days of this project's two cores (`full_ablation_cost`). Each
+# ablation is set against the same seeds of the recipe at the same step, on their training curves.
 ABLATION_STEPS = 1_000_000
 ABLATION_WINDOW = 100  # training episodes before that step whose mean return compares the runs
 BASELINE_COMMAND = (f"minirl sweep {BASELINE[0]} --preset {BASELINE[1]} --seeds 0 "
@@ -664,7 +664,7 @@ def budget_of(runs: AlgorithmRuns) -> int:
 
 def full_ablation_cost(recipe: AlgorithmRuns) -> str:
     """What every ablation at the recipe's full budget would cost, at the recipe's measured pace:
-    "about 61 core-hours at the pace of the recipe's runs"."""
+    "about N core-hours at the pace of the recipe's runs"."""
     steps = sum(int(a.metrics["env_steps"].iloc[-1]) for a in recipe.agents)
     if not steps:
         return "many hours of this project's two cores"

@@ -25,7 +25,7 @@ from minirl import algorithms, code_identity, rundir
 from minirl.envs import DEFAULT_ENV_ID
 from minirl.errors import ArgumentParser, UserError
 from minirl.provenance import now_utc
-from minirl.sweep import LOCATION_FIELDS, RunSpec, parse_seeds, run_key, run_sweep
+from minirl.sweep import LOCATION_FIELDS, RunSpec, parse_seeds, run_key, run_name, run_sweep
 
 SCRATCH = Path("build") / "check-results"
 
@@ -52,9 +52,8 @@ def specs_for(results: Path, env_id: str, algos: list[str], seeds: list[int],
     specs, verdicts = [], {}
     for algo in algos:
         for seed in seeds:
-            name = f"{algo if variant is None else f'{algo}_{variant}'} seed{seed}"
             key = run_key(env_id, algo, seed, variant)
-            folder = results / key
+            name, folder = run_name(key), results / key
             if not (folder / rundir.WEIGHTS).exists():
                 verdicts[name] = "no committed run" if not (folder / rundir.CONFIG).exists() \
                     else "not finished"

@@ -84,7 +84,7 @@ class RunSpec:
 
     @property
     def name(self) -> str:
-        return self.key.split("/", 1)[1].replace("/", " ")
+        return run_name(self.key)
 
     def config(self):
         module = algorithms.get(self.algo)
@@ -120,6 +120,11 @@ def parse_seeds(spec: str) -> list[int]:
 
 def run_key(env_id: str, algo: str, seed: int, variant: str | None = None) -> str:
     return f"{env_id}/{algo}_{variant}/seed{seed}" if variant else f"{env_id}/{algo}/seed{seed}"
+
+
+def run_name(key: str) -> str:
+    """A run's name in the sweep's lines: "td3_hardcore seed0" for its key without the env."""
+    return key.split("/", 1)[1].replace("/", " ")
 
 
 # --- the state of a run on disk ---------------------------------------------------------------
