@@ -202,6 +202,24 @@ def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
     assert "It does not reach the solved threshold" in baseline
 
 
+def test_the_baseline_says_how_its_episodes_end(tmp_path):
+    limit = hardcore.time_limit()
+    folder = tmp_path / HARDCORE_ENV_ID / "sac_report-hardcore"
+    run = fake_run(folder, "sac", 0, eval_mean=-109.0, episodes=200)
+    evaluation = json.loads((run / rundir.EVAL).read_text())
+    evaluation["lengths"] = [60] * 90 + [80] * 5 + [limit] * 5
+    (run / rundir.EVAL).write_text(json.dumps(evaluation))
+    metrics = pd.read_csv(run / rundir.METRICS)
+    metrics["length"] = [limit] * 50 + [100] * 100 + [limit] * 25 + [100] * 25  # blocks of 50
+    metrics.to_csv(run / rundir.METRICS, index=False)
+    agent = load_agents(folder)[0]
+    text = hardcore.how_episodes_end(agent)
+    assert f"95 of its 100 evaluation episodes end before the {limit}-step limit" in text
+    assert "a median of 60 steps, and 5 run to it" in text
+    assert "ranged from 0% to 100% over blocks of 50 episodes, and was 50% in the last" in text
+    assert text in hardcore.baseline_summary(hardcore.baseline_runs(tmp_path))
+
+
 def test_ablations_are_found_by_name_and_set_against_the_recipe(tmp_path):
     root = fake_results(tmp_path)
     recipe, ablations = hardcore.recipe_runs(root), hardcore.ablation_runs(root)

@@ -20,6 +20,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 
@@ -468,6 +469,34 @@ def plot_against_steps(groups: list[AlgorithmRuns], levels: list[tuple[float, st
     return ax
 
 
+def time_limit(env_id: str = HARDCORE_ENV_ID) -> int:
+    """The environment's own time limit in steps, as Gymnasium registers it."""
+    return gym.spec(env_id).max_episode_steps
+
+
+def how_episodes_end(agent, window: int = 50) -> str:
+    """How an agent's episodes end, in evaluation and over training: how many stop before the
+    time limit (a fall, or the far end reached) and how many run to it (the walker stays up but
+    does not get to the end, as when it stands in front of an obstacle). Empty where nothing
+    records lengths."""
+    limit = time_limit(agent.evaluation.get("env_id", HARDCORE_ENV_ID))
+    lengths = np.asarray(agent.evaluation.get("lengths", []))
+    parts = []
+    if len(lengths):
+        short = lengths[lengths < limit]
+        parts.append(f"{len(short)} of its {len(lengths)} evaluation episodes end before the "
+                     f"{limit}-step limit"
+                     + (f", after a median of {np.median(short):.0f} steps" if len(short) else "")
+                     + f", and {len(lengths) - len(short)} run to it")
+    full = (agent.metrics["length"] >= limit).to_numpy(float)
+    if len(full) >= 2 * window:
+        shares = 100 * full[: len(full) // window * window].reshape(-1, window).mean(axis=1)
+        parts.append(f"in training, the share of episodes that ran to the limit ranged from "
+                     f"{shares.min():.0f}% to {shares.max():.0f}% over blocks of {window} "
+                     f"episodes, and was {shares[-1]:.0f}% in the last block")
+    return "; ".join(parts)
+
+
 def baseline_summary(runs: AlgorithmRuns) -> str:
     """Our runs of the report's Hardcore SAC beside its -6.9, or how to make them."""
     if not runs.agents:
@@ -487,12 +516,18 @@ def baseline_summary(runs: AlgorithmRuns) -> str:
                      f"{a.eval_mean:.1f}, {a.eval_mean - REPORT_HARDCORE_SAC:+.1f} against the "
                      f"report's {REPORT_HARDCORE_SAC}")
     text = "Our run of the report's configuration: " + "; ".join(parts) + "."
+    for a in runs.evaluated:
+        if endings := how_episodes_end(a):
+            text += f" Seed {a.seed}: {endings}."
     means = runs.eval_means
     if len(means) > 1:
         text += f" Over the {len(means)} agents the mean is {means.mean():.1f} ± {means.std(ddof=1):.1f}."
     solved = sum(float(a.eval_mean) >= SOLVED for a in runs.evaluated)
     if len(means) == 1:
-        text += f" It {'reaches' if solved else 'does not reach'} the solved threshold of {SOLVED:g}."
+        text += (f" It {'reaches' if solved else 'does not reach'} the solved threshold of "
+                 f"{SOLVED:g}. With one agent here and one in the report, the difference says how "
+                 "far apart two agents of this configuration can end up, not which of them is "
+                 "typical.")
     else:
         text += f" {solved} of {len(means)} reach the solved threshold of {SOLVED:g}."
     return text
