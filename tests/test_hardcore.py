@@ -203,9 +203,10 @@ def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
 
 
 def test_the_baseline_says_how_its_episodes_end(tmp_path):
-    limit = hardcore.time_limit()
+    limit = hardcore.time_limit(HARDCORE_ENV_ID)
     folder = tmp_path / HARDCORE_ENV_ID / "sac_report-hardcore"
-    run = fake_run(folder, "sac", 0, eval_mean=-109.0, episodes=200)
+    run = fake_run(folder, "sac", 0, eval_mean=-109.0, episodes=200,
+                   config=algorithms.get("sac").PRESETS["report-hardcore"])
     evaluation = json.loads((run / rundir.EVAL).read_text())
     evaluation["lengths"] = [60] * 90 + [80] * 5 + [limit] * 5
     (run / rundir.EVAL).write_text(json.dumps(evaluation))

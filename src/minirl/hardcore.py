@@ -469,7 +469,7 @@ def plot_against_steps(groups: list[AlgorithmRuns], levels: list[tuple[float, st
     return ax
 
 
-def time_limit(env_id: str = HARDCORE_ENV_ID) -> int:
+def time_limit(env_id: str) -> int:
     """The environment's own time limit in steps, as Gymnasium registers it."""
     return gym.spec(env_id).max_episode_steps
 
@@ -479,7 +479,7 @@ def how_episodes_end(agent, window: int = 50) -> str:
     time limit (a fall, or the far end reached) and how many run to it (the walker stays up but
     does not get to the end, as when it stands in front of an obstacle). Empty where nothing
     records lengths."""
-    limit = time_limit(agent.evaluation.get("env_id", HARDCORE_ENV_ID))
+    limit = time_limit(agent.config["env_id"])  # the run's environment, trained and evaluated
     lengths = np.asarray(agent.evaluation.get("lengths", []))
     parts = []
     if len(lengths):
