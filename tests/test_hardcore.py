@@ -190,9 +190,11 @@ def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
     # 20 core-hours for 3 x 60,000 + 30,000 steps: twelve runs of 2M steps at that pace
     assert hardcore.full_ablation_cost(recipe) == "about 2286 core-hours at the pace of the recipe's runs"
     text = hardcore.recipe_summary(recipe, reps=500)
-    assert "280.0 ± 30.0" in text and "above the zoo's TQC (235.2), by 44.8" in text
-    assert "above the report's SAC (-6.9), by 286.9" in text
-    assert "below the solved threshold (300), by 20.0" in text and "1 of 3 agents reach 300" in text
+    assert "280.0 ± 30.0" in text
+    assert ("The mean is 286.9 above the report's SAC (-6.9), 44.8 above the zoo's TQC (235.2) and "
+            "20.0 below the solved threshold (300).") in text
+    assert ("the agents score from 250.0 (seed 0) to 310.0 (seed 2): 3 of 3 beat the zoo's TQC "
+            "on their own, and 1 of 3 reaches 300.") in text
     assert "still training" in text and hardcore.RECIPE_COMMAND in text
     table = hardcore.runs_table([recipe])
     assert table.loc[("TD3 (hardcore)", 3), "note"] == "still training"
