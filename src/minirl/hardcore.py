@@ -555,20 +555,16 @@ def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: i
                                      (ZOO_TARGET.mean, f"the zoo's {ZOO_TARGET.algorithm} ({ZOO_TARGET.mean:.1f})"),
                                      (SOLVED, f"the solved threshold ({SOLVED:g})"))]
         text.append(f"The mean is {join_names(gaps)}.")
-        means = runs.eval_means
-        beat_zoo = int((means > ZOO_TARGET.mean).sum())
-        solved = int((means >= SOLVED).sum())
-        if n > 1:  # the mean of few agents hides how far apart they are
+        if n > 1:  # the mean of few agents hides how far apart they are; of one, it is the agent
+            means = runs.eval_means
+            beat_zoo = int((means > ZOO_TARGET.mean).sum())
+            solved = int((means >= SOLVED).sum())
             seeds = [a.seed for a in runs.evaluated]
             low, high = int(np.argmin(means)), int(np.argmax(means))
             text.append(f"One by one, the agents score from {means[low]:.1f} (seed {seeds[low]}) "
                         f"to {means[high]:.1f} (seed {seeds[high]}): {beat_zoo} of {n} beat the "
                         f"zoo's {ZOO_TARGET.algorithm} on their own, and {solved} of {n} "
                         f"reach{'es' if solved == 1 else ''} {SOLVED:g}.")
-        else:
-            text.append(f"It {'beats' if beat_zoo else 'does not beat'} the zoo's "
-                        f"{ZOO_TARGET.algorithm}, and {'reaches' if solved else 'does not reach'} "
-                        f"{SOLVED:g}.")
     if training:
         text.append(f"{len(training)} run{'s are' if len(training) > 1 else ' is'} still training "
                     f"({seeds_label(a.seed for a in training)}, "
