@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from minirl import algorithms, code_identity, hardcore, random_agent, rundir, sweep
+from minirl import algorithms, code_identity, hardcore, random_agent, rundir, stats, sweep
 from minirl.envs import FALL_REWARD, make_env, training_reward
 from minirl.report import HARDCORE_ENV_ID, REPORT_HARDCORE_STOPPED_AT, load_agents
 
@@ -195,6 +195,15 @@ def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
             "20.0 below the solved threshold (300).") in text
     assert ("the agents score from 250.0 (seed 0) to 310.0 (seed 2): 3 of 3 beat the zoo's TQC "
             "on their own, and 1 of 3 reaches 300.") in text
+    # three agents: with enough replicates (one in 27 is seed 0 alone, against the 2.5% cut at
+    # each end) the interval's ends are the worst and the best agent alone
+    many = hardcore.group_numbers(recipe, reps=5000)
+    assert many["iqm low"] == pytest.approx(stats.iqm(recipe.evaluated[0].eval_returns))
+    assert many["iqm high"] == pytest.approx(stats.iqm(recipe.evaluated[-1].eval_returns))
+    assert ("With 3 agents, one bootstrap draw in 27 is seed 0's agent 3 times over, more often "
+            "than the 2.5% each end of the interval leaves out: the interval runs from that "
+            "agent's own IQM to the best agent's (seed 2), and says no more than how far apart "
+            "the seeds are.") in hardcore.recipe_summary(recipe, reps=5000)
     assert "still training" in text and hardcore.RECIPE_COMMAND in text
     table = hardcore.runs_table([recipe])
     assert table.loc[("TD3 (hardcore)", 3), "note"] == "still training"
@@ -202,6 +211,13 @@ def test_the_recipes_row_is_over_its_evaluated_agents(tmp_path):
     baseline = hardcore.baseline_summary(hardcore.baseline_runs(root))
     assert f"{REPORT_HARDCORE_STOPPED_AT} episodes" in baseline and "-13.1 against" in baseline
     assert "It does not reach the solved threshold" in baseline
+
+
+def test_an_interval_wider_than_the_agents_gets_no_such_sentence(tmp_path):
+    recipe = hardcore.recipe_runs(fake_results(tmp_path))
+    own = [stats.iqm(a.eval_returns) for a in recipe.evaluated]
+    assert hardcore.few_agents_interval(recipe, {"iqm low": min(own), "iqm high": max(own)})
+    assert hardcore.few_agents_interval(recipe, {"iqm low": min(own) + 1, "iqm high": max(own)}) == []
 
 
 def test_the_baseline_says_how_its_episodes_end(tmp_path):

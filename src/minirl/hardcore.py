@@ -533,6 +533,25 @@ def baseline_summary(runs: AlgorithmRuns) -> str:
     return text
 
 
+def few_agents_interval(runs: AlgorithmRuns, row: dict) -> list[str]:
+    """A sentence where the IQM's interval is no more than the range of the agents' own IQMs.
+
+    The bootstrap draws n agents from n, so one draw in n**n is the same agent n times over:
+    for three agents that is 1 in 27, more than the 2.5% each end of a 95% interval leaves out,
+    and the interval's ends are the worst and the best agent alone. Checked on the numbers, not
+    assumed, since it depends on how the agents' episodes overlap."""
+    own = np.array([stats.iqm(a.eval_returns) for a in runs.evaluated])
+    if len(own) < 2 or not (np.isclose(row["iqm low"], own.min())
+                            and np.isclose(row["iqm high"], own.max())):
+        return []
+    n, tail = len(own), (1 - stats.CONFIDENCE) / 2
+    seeds = [a.seed for a in runs.evaluated]
+    return [f"With {n} agents, one bootstrap draw in {n ** n:,} is seed {seeds[int(own.argmin())]}'s "
+            f"agent {n} times over, more often than the {tail:.1%} each end of the interval leaves "
+            f"out: the interval runs from that agent's own IQM to the best agent's (seed "
+            f"{seeds[int(own.argmax())]}), and says no more than how far apart the seeds are."]
+
+
 def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
     """The recipe's measured row against its targets, or how to make it."""
     if not runs.agents:
@@ -565,6 +584,7 @@ def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: i
                         f"to {means[high]:.1f} (seed {seeds[high]}): {beat_zoo} of {n} beat the "
                         f"zoo's {ZOO_TARGET.algorithm} on their own, and {solved} of {n} "
                         f"reach{'es' if solved == 1 else ''} {SOLVED:g}.")
+            text.extend(few_agents_interval(runs, row))
     if training:
         text.append(f"{len(training)} run{'s are' if len(training) > 1 else ' is'} still training "
                     f"({seeds_label(a.seed for a in training)}, "
