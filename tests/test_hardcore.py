@@ -7,6 +7,7 @@ metrics.csv, eval.json, a weights file, eval-BipedalWalkerHardcore-v3.json); not
 import dataclasses
 import json
 import shlex
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -250,7 +251,7 @@ def test_ablations_are_found_by_name_and_set_against_the_recipe(tmp_path):
     row = table.loc["hardcore-no-keep"]
     assert row["budget (steps)"] == "60,000" and row["seeds compared"] == "seeds 0-2"
     assert row["training return: recipe"] == "85.0 ± 15.0" and row["recipe − ablation"] == "+88.3"
-    assert row["evaluated at its budget"] == "103.3 ± 15.3 (3 agents (seeds 0-2))"
+    assert row["evaluated at its budget"] == "103.3 ± 15.3 (seeds 0-2)"
     assert row["P(recipe > ablation) [95% CI]"].startswith("1.00")
     text = hardcore.ablation_summary(recipe, ablations, reps=500)
     assert text.startswith("Measured as the mean training return of the last 100 episodes by step "
@@ -258,6 +259,19 @@ def test_ablations_are_found_by_name_and_set_against_the_recipe(tmp_path):
                            "episodes that went wrong) moves the mean by -88.3.")
     assert "hardcore-no-keep" not in text.split("Not measured yet")[1]
     assert hardcore.ablation_command(hardcore.INGREDIENTS[0]) in text
+
+
+def test_an_ablation_of_one_seed_is_an_anecdote(tmp_path):
+    root = fake_results(tmp_path)
+    for seed in (1, 2):
+        shutil.rmtree(root / HARDCORE_ENV_ID / "td3_hardcore-no-keep" / f"seed{seed}")
+    recipe, ablations = hardcore.recipe_runs(root), hardcore.ablation_runs(root)
+    row = hardcore.ablation_table(recipe, ablations, reps=500).loc["hardcore-no-keep"]
+    assert row["seeds compared"] == "seed 0" and row["evaluated at its budget"] == "100.0 (seed 0)"
+    assert row["P(recipe > ablation) [95% CI]"] == "– (one seed)"  # of one pair, P is 0 or 1
+    text = hardcore.ablation_summary(recipe, ablations, reps=500)
+    assert "on seed 0: turning off keep" in text and "That is one seed: an anecdote" in text
+    assert "P = " not in text and "P(recipe > ablation)" not in text
 
 
 def test_a_run_is_compared_only_where_it_has_got_to(tmp_path):

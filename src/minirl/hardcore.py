@@ -787,15 +787,19 @@ def ablation_table(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
         row = {"ablation": runs.variant,
                "changes": ", ".join(f"{k} = {_option(v)}" for k, v in changes.items()) or "nothing",
                "budget (steps)": f"{c.steps:,}",
-               "evaluated at its budget": (f"{_mean_std(runs.eval_means)} ({runs.describe_agents()})"
+               "evaluated at its budget": (f"{_mean_std(runs.eval_means).removesuffix(' (one agent)')} "
+                                           f"({seeds_label(a.seed for a in runs.evaluated)})"
                                            if runs.evaluated else "–"),
                "seeds compared": seeds_label(c.seeds) if c.seeds else "none yet"}
         if c.seeds:
             row["training return: recipe"] = _mean_std(c.recipe)
             row["training return: ablation"] = _mean_std(c.ablation)
             row["recipe − ablation"] = f"{c.difference:+.1f}"
-            p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
-            row["P(recipe > ablation) [95% CI]"] = f"{p:.2f} [{low:.2f}, {high:.2f}]"
+            if len(c.seeds) > 1:  # of one pair of runs, P is 0 or 1 and its interval a point
+                p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
+                row["P(recipe > ablation) [95% CI]"] = f"{p:.2f} [{low:.2f}, {high:.2f}]"
+            else:
+                row["P(recipe > ablation) [95% CI]"] = "– (one seed)"
         rows.append(row)
     return pd.DataFrame(rows).set_index("ablation").fillna("–") if rows else pd.DataFrame()
 
@@ -821,17 +825,21 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                     "seed yet, so there is nothing to compare.")
     if compared:
         c, worst = compared[0]
-        p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
         text.append(f"Measured as the {_window_text(c.steps)}, on {seeds_label(c.seeds)}: "
                     f"turning off {_ingredient_text(worst.variant)} "
                     + ("costs the most: it moves" if len(compared) > 1 else "moves")
-                    + f" the mean by {-c.difference:+.1f}. "
-                    + ("Even with the seeds drawn again, the recipe's run beats this ablation's "
-                       f"more often than not (P = {p:.2f}, interval [{low:.2f}, {high:.2f}])."
-                       if low > 0.5 else
-                       f"With so few seeds that is not a sure difference: P(recipe > ablation) "
-                       f"is {p:.2f} with an interval of [{low:.2f}, {high:.2f}], which reaches "
-                       "down to one half."))
+                    + f" the mean by {-c.difference:+.1f}.")
+        if len(c.seeds) == 1:
+            text.append("That is one seed: an anecdote, not yet evidence; the ablation's other "
+                        "seeds will tell whether it holds.")
+        else:
+            p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
+            text.append("Even with the seeds drawn again, the recipe's run beats this ablation's "
+                        f"more often than not (P = {p:.2f}, interval [{low:.2f}, {high:.2f}])."
+                        if low > 0.5 else
+                        "With so few seeds that is not a sure difference: P(recipe > ablation) "
+                        f"is {p:.2f} with an interval of [{low:.2f}, {high:.2f}], which reaches "
+                        "down to one half.")
         if len(compared) > 1:
             text.append("The others move it by " + join_names(
                 f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]})"
