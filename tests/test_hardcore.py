@@ -221,6 +221,40 @@ def test_an_interval_wider_than_the_agents_gets_no_such_sentence(tmp_path):
     assert hardcore.few_agents_interval(recipe, {"iqm low": min(own) + 1, "iqm high": max(own)}) == []
 
 
+def set_lengths(run: Path, lengths: list[int]) -> None:
+    evaluation = json.loads((run / rundir.EVAL).read_text())
+    (run / rundir.EVAL).write_text(json.dumps({**evaluation, "lengths": lengths}))
+
+
+def test_the_fall_reading_is_tested_by_how_episodes_end(tmp_path, monkeypatch):
+    from minirl import evaluation
+
+    root = fake_results(tmp_path)
+    limit = hardcore.time_limit(HARDCORE_ENV_ID)
+    recipe_folder = root / HARDCORE_ENV_ID / "td3_hardcore"
+    for seed, stood in enumerate((0, 3, 0)):
+        set_lengths(recipe_folder / f"seed{seed}", [400] * (100 - stood) + [limit] * stood)
+    reshape = fake_run(root / HARDCORE_ENV_ID / "td3_hardcore-no-reshape", "td3", 0, eval_mean=-60.0,
+                       config=recipe_config(fall_penalty=FALL_REWARD, reward_scale=1.0))
+    recipe = hardcore.recipe_runs(root)
+    assert hardcore.fall_reading(recipe, hardcore.ablation_runs(root)) == ""  # no lengths recorded
+    set_lengths(reshape, [limit] * 90 + [300] * 10)
+    # the walks of its agent, faked: it stays 0.3-0.4 m from the start, the first obstacle 4.7 m on
+    monkeypatch.setattr(evaluation, "load_run_policy", lambda path: ("td3", None, None))
+    monkeypatch.setattr(hardcore, "walk", lambda policy, env_id, reset_seed, frame_steps: hardcore.Walk(
+        [], [], -60.0, limit, "ran out of time", 0.3 + 0.05 * (reset_seed - 1000), [
+            hardcore.Obstacle("stump", 14.7, 15.0)], 10.0))
+    text = hardcore.fall_reading(recipe, hardcore.ablation_runs(root))
+    assert (f"the recipe's agents run to the {limit:,}-step limit in 0, 3 and 0 of their 100 "
+            "evaluation episodes (seeds 0-2), and the recipe trained on the environment's own "
+            "reward, its -100 fall included, in 90 of its 100 evaluation episodes (seed 0).") in text
+    assert ("runs out of time on 3 of them, 0.3 to 0.4 m from where it started, with the first "
+            "obstacle 4.7 m ahead: it does not even walk the grass up to it.") in text
+    set_lengths(reshape, [300] * 100)  # stands less often than the recipe: no reading
+    text = hardcore.fall_reading(recipe, hardcore.ablation_runs(root))
+    assert text.endswith("so this does not bear the reading out.") and "Walked" not in text
+
+
 def test_the_baseline_says_how_its_episodes_end(tmp_path):
     limit = hardcore.time_limit(HARDCORE_ENV_ID)
     folder = tmp_path / HARDCORE_ENV_ID / "sac_report-hardcore"

@@ -853,6 +853,69 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     return " ".join(text)
 
 
+def _runs_to_limit(runs: AlgorithmRuns) -> str:
+    """"0, 3 and 0 of their 100 evaluation episodes (seeds 0-2)": per evaluated agent that
+    records lengths, how many evaluation episodes ran to the time limit."""
+    agents = [a for a in runs.evaluated if a.evaluation.get("lengths")]
+    limit = time_limit(HARDCORE_ENV_ID)
+    counts = [int((np.asarray(a.evaluation["lengths"]) >= limit).sum()) for a in agents]
+    totals = {len(a.evaluation["lengths"]) for a in agents}
+    their = "their" if len(agents) > 1 else "its"
+    seeds = seeds_label(a.seed for a in agents)
+    if len(totals) == 1:
+        return (f"{join_names(str(n) for n in counts)} of {their} {totals.pop()} evaluation "
+                f"episodes ({seeds})")
+    return join_names(f"{n} of {len(a.evaluation['lengths'])}"
+                      for n, a in zip(counts, agents, strict=True)) + (
+        f" of {their} evaluation episodes ({seeds})")
+
+
+def _span(metres) -> str:
+    """"0.3 to 0.4 m", or "0.4 m" where both ends round alike."""
+    low, high = f"{np.nanmin(metres):.1f}", f"{np.nanmax(metres):.1f}"
+    return f"{low} m" if low == high else f"{low} to {high} m"
+
+
+def fall_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns], courses: int = 3,
+                 first_course: int = 1000) -> str:
+    """The reading of the -100 fall (the walker learns to stand still) set against how the
+    evaluation episodes of the recipe and of its no-reshape ablation end, and, where the
+    ablation's agents stand more often, how far its first agent gets on `courses` courses
+    (reset seeds from `first_course`); empty until that ablation has an evaluated agent that
+    records episode lengths."""
+    reshape = next((r for r in ablations if r.variant == INGREDIENTS[0].variant), None)
+
+    def share(runs):
+        lengths = [a.evaluation["lengths"] for a in runs.evaluated if a.evaluation.get("lengths")]
+        return np.mean(np.concatenate(lengths) >= time_limit(HARDCORE_ENV_ID)) if lengths else None
+
+    if reshape is None or share(reshape) is None or share(recipe) is None:
+        return ""
+    limit = time_limit(HARDCORE_ENV_ID)
+    text = (f"How the evaluation episodes end tests our reading of the {FALL_REWARD:g} fall: the "
+            f"recipe's agents run to the {limit:,}-step limit in {_runs_to_limit(recipe)}, and "
+            f"the recipe trained on the environment's own reward, its {FALL_REWARD:g} fall "
+            f"included, in {_runs_to_limit(reshape)}.")
+    if share(reshape) <= share(recipe):
+        return text + (" The ablation does not stay on its feet more often, so this does not "
+                       "bear the reading out.")
+    from minirl.evaluation import load_run_policy
+
+    agent = reshape.evaluated[0]
+    policy = load_run_policy(agent.path)[2]
+    walks = [walk(policy, HARDCORE_ENV_ID, first_course + k, frame_steps=0) for k in range(courses)]
+    ahead = [min((o.start - w.start for o in w.obstacles if o.start > w.start + w.distance),
+                 default=np.nan) for w in walks]
+    distances = [w.distance for w in walks]
+    timed_out = sum(w.outcome == "ran out of time" for w in walks)
+    return text + (
+        f" Such an episode ends with the walker on its feet and short of the far end. Walked "
+        f"over {courses} courses, the ablation's agent of seed {agent.seed} runs out of time on "
+        f"{timed_out} of them, {_span(distances)} from where it started, with the first "
+        f"obstacle {_span(ahead)} ahead" + (": it does not even walk the grass up to it." if max(distances) < np.nanmin(ahead)
+                   else "."))
+
+
 def code_note(runs: AlgorithmRuns) -> str:
     """A sentence when the agent file in the working tree may not be the code that trained
     these runs ("" when it is: the hash each run recorded is the file's)."""
