@@ -291,6 +291,9 @@ def test_ablations_are_found_by_name_and_set_against_the_recipe(tmp_path):
     assert text.startswith("Measured as the mean training return of the last 100 episodes by step "
                            "60,000, on seeds 0-2: turning off keep (the buffer keeps mostly the "
                            "episodes that went wrong) moves the mean by -88.3.")
+    assert ("a run of the recipe beats a run of this ablation more often than not (P = 1.00, "
+            "interval [1.00, 1.00]; with 3 seeds, each group can be drawn again in only 10 ways, "
+            "so the interval is rough).") in text
     assert "hardcore-no-keep" not in text.split("Not measured yet")[1]
     assert hardcore.ablation_command(hardcore.INGREDIENTS[0]) in text
 

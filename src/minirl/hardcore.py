@@ -17,6 +17,7 @@ Hardcore by `make hardcore-transfer`, into eval-BipedalWalkerHardcore-v3.json be
 """
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -834,12 +835,16 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                         "seeds will tell whether it holds.")
         else:
             p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
-            text.append("Even with the seeds drawn again, the recipe's run beats this ablation's "
-                        f"more often than not (P = {p:.2f}, interval [{low:.2f}, {high:.2f}])."
+            n = len(c.seeds)
+            rough = (f"; with {n} seeds, each group can be drawn again in only "
+                     f"{math.comb(2 * n - 1, n)} ways, so the interval is rough")
+            text.append("Even with the seeds drawn again, a run of the recipe beats a run of this "
+                        f"ablation more often than not (P = {p:.2f}, interval [{low:.2f}, "
+                        f"{high:.2f}]{rough})."
                         if low > 0.5 else
                         "With so few seeds that is not a sure difference: P(recipe > ablation) "
                         f"is {p:.2f} with an interval of [{low:.2f}, {high:.2f}], which reaches "
-                        "down to one half.")
+                        f"down to one half{rough}.")
         if len(compared) > 1:
             text.append("The others move it by " + join_names(
                 f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]})"
