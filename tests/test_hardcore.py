@@ -248,8 +248,9 @@ def test_the_fall_reading_is_tested_by_how_episodes_end(tmp_path, monkeypatch):
     assert (f"the recipe's agents run to the {limit:,}-step limit in 0, 3 and 0 of their 100 "
             "evaluation episodes (seeds 0-2), and the recipe trained on the environment's own "
             "reward, its -100 fall included, in 90 of its 100 evaluation episodes (seed 0).") in text
-    assert ("runs out of time on 3 of them, 0.3 to 0.4 m from where it started, with the first "
-            "obstacle 4.7 m ahead: it does not even walk the grass up to it.") in text
+    assert ("runs out of time on 3 of them, 0.3 to 0.4 m from where it started, the next obstacle "
+            "lying 4.7 m from the start: it does not even walk the grass up to the first "
+            "obstacle.") in text
     set_lengths(reshape, [300] * 100)  # stands less often than the recipe: no reading
     text = hardcore.fall_reading(recipe, hardcore.ablation_runs(root))
     assert text.endswith("so this does not bear the reading out.") and "Walked" not in text

@@ -913,12 +913,13 @@ def fall_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns], courses:
                  default=np.nan) for w in walks]
     distances = [w.distance for w in walks]
     timed_out = sum(w.outcome == "ran out of time" for w in walks)
+    short_of_first = all(not w.passed for w in walks) and max(distances) < np.nanmin(ahead)
     return text + (
         f" Such an episode ends with the walker on its feet and short of the far end. Walked "
         f"over {courses} courses, the ablation's agent of seed {agent.seed} runs out of time on "
-        f"{timed_out} of them, {_span(distances)} from where it started, with the first "
-        f"obstacle {_span(ahead)} ahead" + (": it does not even walk the grass up to it." if max(distances) < np.nanmin(ahead)
-                   else "."))
+        f"{timed_out} of them, {_span(distances)} from where it started, the next obstacle "
+        f"lying {_span(ahead)} from the start"
+        + (": it does not even walk the grass up to the first obstacle." if short_of_first else "."))
 
 
 def code_note(runs: AlgorithmRuns) -> str:
