@@ -238,6 +238,11 @@ def _mean_std(values) -> str:
     return f"{values.mean():.1f} ± {values.std(ddof=1):.1f}"
 
 
+def _evaluations(means) -> str:
+    """Mean ± std of agents' evaluations, or the one agent's, whose seed the caller names."""
+    return f"{means[0]:.1f}" if len(means) == 1 else _mean_std(means)
+
+
 def _iqm_text(returns: np.ndarray, reps: int, seed: int) -> tuple[str, tuple[float, float, float]]:
     """IQM of every episode of every agent ([agents, episodes]) and its 95% interval over agents."""
     iqm, low, high = stats.iqm_interval(returns, reps=reps, seed=seed)
@@ -788,7 +793,7 @@ def ablation_table(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
         row = {"ablation": runs.variant,
                "changes": ", ".join(f"{k} = {_option(v)}" for k, v in changes.items()) or "nothing",
                "budget (steps)": f"{c.steps:,}",
-               "evaluated at its budget": (f"{_mean_std(runs.eval_means).removesuffix(' (one agent)')} "
+               "evaluated at its budget": (f"{_evaluations(runs.eval_means)} "
                                            f"({seeds_label(a.seed for a in runs.evaluated)})"
                                            if runs.evaluated else "–"),
                "seeds compared": seeds_label(c.seeds) if c.seeds else "none yet"}
@@ -858,21 +863,24 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     return " ".join(text)
 
 
-def _runs_to_limit(runs: AlgorithmRuns) -> str:
-    """"0, 3 and 0 of their 100 evaluation episodes (seeds 0-2)": per evaluated agent that
-    records lengths, how many evaluation episodes ran to the time limit."""
-    agents = [a for a in runs.evaluated if a.evaluation.get("lengths")]
+def _limit_counts(runs: AlgorithmRuns) -> list[tuple[int, int, int]]:
+    """(seed, evaluation episodes that ran to the time limit, evaluation episodes) of each
+    evaluated agent that records episode lengths."""
     limit = time_limit(HARDCORE_ENV_ID)
-    counts = [int((np.asarray(a.evaluation["lengths"]) >= limit).sum()) for a in agents]
-    totals = {len(a.evaluation["lengths"]) for a in agents}
-    their = "their" if len(agents) > 1 else "its"
-    seeds = seeds_label(a.seed for a in agents)
+    return [(a.seed, int((np.asarray(a.evaluation["lengths"]) >= limit).sum()),
+             len(a.evaluation["lengths"])) for a in runs.evaluated if a.evaluation.get("lengths")]
+
+
+def _runs_to_limit(counts: list[tuple[int, int, int]]) -> str:
+    """"0, 3 and 0 of their 100 evaluation episodes (seeds 0-2)", from `_limit_counts`."""
+    their = "their" if len(counts) > 1 else "its"
+    seeds = seeds_label(seed for seed, _, _ in counts)
+    totals = {total for _, _, total in counts}
     if len(totals) == 1:
-        return (f"{join_names(str(n) for n in counts)} of {their} {totals.pop()} evaluation "
-                f"episodes ({seeds})")
-    return join_names(f"{n} of {len(a.evaluation['lengths'])}"
-                      for n, a in zip(counts, agents, strict=True)) + (
-        f" of {their} evaluation episodes ({seeds})")
+        return (f"{join_names(str(n) for _, n, _ in counts)} of {their} {totals.pop()} "
+                f"evaluation episodes ({seeds})")
+    return (join_names(f"{n} of {total}" for _, n, total in counts)
+            + f" of {their} evaluation episodes ({seeds})")
 
 
 def _span(metres) -> str:
@@ -889,19 +897,18 @@ def fall_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns], courses:
     (reset seeds from `first_course`); empty until that ablation has an evaluated agent that
     records episode lengths."""
     reshape = next((r for r in ablations if r.variant == INGREDIENTS[0].variant), None)
-
-    def share(runs):
-        lengths = [a.evaluation["lengths"] for a in runs.evaluated if a.evaluation.get("lengths")]
-        return np.mean(np.concatenate(lengths) >= time_limit(HARDCORE_ENV_ID)) if lengths else None
-
-    if reshape is None or share(reshape) is None or share(recipe) is None:
+    recipe_counts, reshape_counts = _limit_counts(recipe), _limit_counts(reshape) if reshape else []
+    if not recipe_counts or not reshape_counts:
         return ""
-    limit = time_limit(HARDCORE_ENV_ID)
+
+    def share(counts):  # of all the group's evaluation episodes, the part that ran to the limit
+        return sum(n for _, n, _ in counts) / sum(total for _, _, total in counts)
+
     text = (f"How the evaluation episodes end tests our reading of the {FALL_REWARD:g} fall: the "
-            f"recipe's agents run to the {limit:,}-step limit in {_runs_to_limit(recipe)}, and "
-            f"the recipe trained on the environment's own reward, its {FALL_REWARD:g} fall "
-            f"included, in {_runs_to_limit(reshape)}.")
-    if share(reshape) <= share(recipe):
+            f"recipe's agents run to the {time_limit(HARDCORE_ENV_ID):,}-step limit in "
+            f"{_runs_to_limit(recipe_counts)}, and the recipe trained on the environment's own "
+            f"reward, its {FALL_REWARD:g} fall included, in {_runs_to_limit(reshape_counts)}.")
+    if share(reshape_counts) <= share(recipe_counts):
         return text + (" The ablation does not stay on its feet more often, so this does not "
                        "bear the reading out.")
     from minirl.evaluation import load_run_policy
