@@ -312,6 +312,19 @@ def test_an_ablation_of_one_seed_is_an_anecdote(tmp_path):
     assert "P = " not in text and "P(recipe > ablation)" not in text
 
 
+def test_the_other_ablations_say_their_seeds_where_they_differ(tmp_path):
+    root = fake_results(tmp_path)
+    fake_run(root / HARDCORE_ENV_ID / "td3_hardcore-no-noise", "td3", 0, eval_mean=240.0,
+             steps_per_episode=1000,
+             config=recipe_config(exploration_noise=0.3, noise_decay=0.99, total_steps=60 * 1000))
+    recipe, ablations = hardcore.recipe_runs(root), hardcore.ablation_runs(root)
+    text = hardcore.ablation_summary(recipe, ablations, reps=500)
+    # keep (seeds 0-2, -88.3) costs the most; noise, on seed 0 only: 65.0 against the recipe's 70.0
+    assert "on seeds 0-2: turning off keep (the buffer keeps mostly the episodes that went wrong) " \
+           "costs the most: it moves the mean by -88.3." in text
+    assert "The others move it by -5.0 (noise, seed 0)." in text
+
+
 def test_a_run_is_compared_only_where_it_has_got_to(tmp_path):
     run = fake_run(tmp_path, "td3", 0, eval_mean=280.0, steps_per_episode=1000)
     (agent,) = load_agents(run.parent)

@@ -851,9 +851,11 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                         f"is {p:.2f} with an interval of [{low:.2f}, {high:.2f}], which reaches "
                         f"down to one half{rough}.")
         if len(compared) > 1:
-            text.append("The others move it by " + join_names(
-                f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]})"
-                for c, runs in compared[1:]) + ".")
+            def other(c, runs):  # its seeds too, where they are not the ones the leader's were
+                seeds = "" if c.seeds == compared[0][0].seeds else f", {seeds_label(c.seeds)}"
+                return f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]}{seeds})"
+            text.append("The others move it by "
+                        + join_names(other(c, runs) for c, runs in compared[1:]) + ".")
     if missing:
         commands = "; ".join(f"without {i.name}, `{ablation_command(i)}`" for i in missing)
         text.append(("No ablation is committed yet. Each" if not ablations else
