@@ -325,6 +325,20 @@ def test_the_other_ablations_say_their_seeds_where_they_differ(tmp_path):
     assert "The others move it by -5.0 (noise, seed 0)." in text
 
 
+def test_the_keep_reading_counts_the_episodes_the_ingredient_can_thin_out(tmp_path):
+    recipe = hardcore.recipe_runs(fake_results(tmp_path))
+    # returns climb in a straight line from -110 to 250, 280 and 310 over 60 episodes of 1,000
+    # steps: 1, 5 and 9 of them reach 250 (seed 3 has not got to step 60,000)
+    text = hardcore.keep_reading(recipe, steps=60_000)
+    assert ("Up to step 60,000, the recipe's runs (seeds 0-2) had 1, 5 and 9 such training "
+            "episodes, 1.7%, 8.3% and 15.0% of the transitions they collected.") in text
+    assert "probability 0.2" in text and "only in when" not in text
+    early = hardcore.keep_reading(recipe, steps=30_000)  # none has reached 250 by then
+    assert "the recipe's runs (seeds 0-3) had not one such training episode. So up to that " \
+           "step the ablation differs from the recipe only in when a transition" in early
+    assert hardcore.keep_reading(recipe, steps=10**9) == ""  # no run has got that far
+
+
 def test_a_run_is_compared_only_where_it_has_got_to(tmp_path):
     run = fake_run(tmp_path, "td3", 0, eval_mean=280.0, steps_per_episode=1000)
     (agent,) = load_agents(run.parent)

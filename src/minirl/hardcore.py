@@ -931,6 +931,42 @@ def fall_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns], courses:
         + (": it does not even walk the grass up to the first obstacle." if short_of_first else "."))
 
 
+def keep_reading(recipe: AlgorithmRuns, steps: int = ABLATION_STEPS) -> str:
+    """What the keep ablation can show by step `steps`: keep_successes only thins out episodes
+    that return at least success_return, so count those in the recipe's training episodes that
+    ended by then; empty until a run of the recipe has got that far."""
+    reached = [a for a in recipe.agents if int(a.metrics["env_steps"].iloc[-1]) >= steps]
+    if not reached:
+        return ""
+    config = reached[0].config
+    threshold, keep = config["success_return"], config["keep_successes"]
+    counts, shares = [], []
+    for a in reached:
+        m = a.metrics.loc[a.metrics["env_steps"] <= steps]
+        good = m["return"] >= threshold
+        counts.append(int(good.sum()))
+        shares.append(float(m.loc[good, "length"].sum() / m["length"].sum()))
+    they = "they" if len(reached) > 1 else "it"
+    text = (f"The keep ingredient acts only on an episode that returns at least {threshold:g}: "
+            f"it stores such an episode with probability {keep:g}, and every other one always. "
+            f"Up to step {steps:,}, the recipe's runs ({seeds_label(a.seed for a in reached)}) had ")
+    if not any(counts):
+        text += "not one such training episode. "
+        where = "So"
+    else:
+        text += (f"{join_names(str(n) for n in counts)} such training episodes, "
+                 f"{join_names(f'{100 * x:.1f}%' for x in shares)} of the transitions {they} "
+                 "collected.")
+        none = [a.seed for a, n in zip(reached, counts, strict=True) if n == 0]
+        where = f" On {seeds_label(none)} the ingredient has had no episode to thin out, so" if none else ""
+    if where:
+        text += (f"{where} up to that step the ablation differs from the recipe only in when a "
+                 "transition enters the buffer: at once, instead of when its episode ends. There "
+                 "the keep ablation at this budget measures that difference and the luck of the "
+                 "draw, not the ingredient.")
+    return text
+
+
 def code_note(runs: AlgorithmRuns) -> str:
     """A sentence when the agent file in the working tree may not be the code that trained
     these runs ("" when it is: the hash each run recorded is the file's)."""
