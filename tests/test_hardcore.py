@@ -325,6 +325,27 @@ def test_the_other_ablations_say_their_seeds_where_they_differ(tmp_path):
     assert "The others move it by -5.0 (noise, seed 0)." in text
 
 
+def test_ablations_come_in_the_order_of_the_ingredients_one_panel_each(tmp_path):
+    root = fake_results(tmp_path)
+    hard = root / HARDCORE_ENV_ID
+    for variant in ("hardcore-no-reshape", "hardcore-no-aardvark"):  # known, then unknown
+        fake_run(hard / f"td3_{variant}", "td3", 0, eval_mean=0.0, steps_per_episode=1000,
+                 config=recipe_config(fall_penalty=-100.0, total_steps=60 * 1000))
+    recipe, ablations = hardcore.recipe_runs(root), hardcore.ablation_runs(root)
+    assert [a.variant for a in ablations] == ["hardcore-no-reshape", "hardcore-no-keep",
+                                              "hardcore-no-aardvark"]
+    fig = hardcore.plot_ablations(recipe, ablations)
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(shown) == 3 and len(fig.axes) == 4  # a 2 x 2 grid, its last panel hidden
+    assert shown[0].get_title().startswith("without reshape\n(a fall costs little")
+    assert shown[2].get_title() == "without aardvark"
+    assert all(ax.get_xlim() == pytest.approx((0, 62_400)) for ax in shown)  # the 60,000 budget
+    assert hardcore.plot_ablations(recipe, []) is None
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
 def test_the_keep_reading_counts_the_episodes_the_ingredient_can_thin_out(tmp_path):
     recipe = hardcore.recipe_runs(fake_results(tmp_path))
     # returns climb in a straight line from -110 to 250, 280 and 310 over 60 episodes of 1,000

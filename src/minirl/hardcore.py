@@ -334,10 +334,13 @@ def recipe_runs(root: str | Path = "results") -> AlgorithmRuns:
 
 
 def ablation_runs(root: str | Path = "results") -> list[AlgorithmRuns]:
-    """Every committed ablation of the recipe (variants hardcore-no-*), by name."""
+    """Every committed ablation of the recipe (variants hardcore-no-*), in the order of
+    INGREDIENTS, then any other by name."""
     parent = run_folder(RECIPE[0], env_id=HARDCORE_ENV_ID, root=root).parent
     prefix = f"{RECIPE[0]}_{ABLATION_PREFIX}"
-    folders = sorted(f for f in parent.glob(f"{prefix}*") if f.is_dir())
+    order = [f"{RECIPE[0]}_{i.variant}" for i in INGREDIENTS]
+    folders = sorted((f for f in parent.glob(f"{prefix}*") if f.is_dir()),
+                     key=lambda f: (order.index(f.name) if f.name in order else len(order), f.name))
     groups = [hardcore_runs(RECIPE[0], f.name[len(RECIPE[0]) + 1:], root) for f in folders]
     return [g for g in groups if g.agents]
 
@@ -863,6 +866,37 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                     + " would train the recipe with one ingredient set back to the report's "
                     f"settings, on the recipe's seeds, for {ABLATION_STEPS:,} steps: {commands}.")
     return " ".join(text)
+
+
+def plot_ablations(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
+                   levels: list[tuple[float, str, str]] = (), window: int = 50):
+    """One panel per ablation: its runs against the recipe's, up to the ablation's budget, with
+    a dotted line at the step where the two are compared. Returns the figure, or None without
+    ablations."""
+    import matplotlib.pyplot as plt
+
+    if not ablations:
+        return None
+    columns = min(2, len(ablations))
+    rows = math.ceil(len(ablations) / columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(11, 3.8 * rows), sharey=True, squeeze=False)
+    for ax, runs in zip(axes.flat, ablations, strict=False):
+        budget = budget_of(runs)
+        name = runs.variant[len(ABLATION_PREFIX):]
+        known = {i.name: i.what for i in INGREDIENTS}
+        plot_against_steps([recipe, runs], list(levels), window, ax=ax,  # two lines: fits a panel
+                           title=f"without {name}" + (f"\n({known[name]})" if name in known else ""))
+        ax.axvline(budget, color="black", linestyle=":", linewidth=1)
+        ax.set_xlim(0, budget * 1.04)  # the recipe trains on; only its first `budget` steps count
+        ax.title.set_fontsize(9)
+        ax.legend(loc="upper left", fontsize=7)  # inside: the curves start low on the left
+        if ax.get_subplotspec().colspan.start:  # the panels share the y axis of the first column
+            ax.set_ylabel("")
+    for ax in axes.flat[len(ablations):]:
+        ax.set_visible(False)
+    for _ in range(2):  # tight_layout starts from the current layout, made for outside legends
+        fig.tight_layout()
+    return fig
 
 
 def _limit_counts(runs: AlgorithmRuns) -> list[tuple[int, int, int]]:
