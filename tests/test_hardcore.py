@@ -358,6 +358,13 @@ def test_the_keep_reading_counts_the_episodes_the_ingredient_can_thin_out(tmp_pa
     assert "the recipe's runs (seeds 0-3) had not one such training episode. So up to that " \
            "step the ablation differs from the recipe only in when a transition" in early
     assert hardcore.keep_reading(recipe, steps=10**9) == ""  # no run has got that far
+    # the keep ablation's runs climb to 100, 120 and 90: their means over the 60 episodes are
+    # -5, 5 and -10, the recipe's 70, 85 and 100
+    keep = hardcore.ablation_runs(tmp_path)[0]
+    text = hardcore.keep_reading(recipe, steps=60_000, ablation=keep)
+    assert text.endswith("minus the keep ablation's is +75.0 on seed 0 (1 episode to thin out), "
+                         "+80.0 on seed 1 (5 episodes to thin out) and +110.0 on seed 2 (9 "
+                         "episodes to thin out).")
 
 
 def test_a_run_is_compared_only_where_it_has_got_to(tmp_path):
