@@ -813,12 +813,12 @@ def ablation_table(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     return pd.DataFrame(rows).set_index("ablation").fillna("–") if rows else pd.DataFrame()
 
 
-def _ingredient_text(variant: str) -> str:
-    """"keep (the buffer keeps mostly ...)" for variant hardcore-no-keep; its bare name for an
-    ablation of something INGREDIENTS does not list."""
+def _ingredient_text(variant: str, between: str = " ") -> str:
+    """"keep (the buffer keeps mostly ...)" for variant hardcore-no-keep, `between` the two; its
+    bare name for an ablation of something INGREDIENTS does not list."""
     name = variant[len(ABLATION_PREFIX):]
     known = {i.name: i.what for i in INGREDIENTS}
-    return f"{name} ({known[name]})" if name in known else name
+    return f"{name}{between}({known[name]})" if name in known else name
 
 
 def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
@@ -882,10 +882,8 @@ def plot_ablations(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     fig, axes = plt.subplots(rows, columns, figsize=(11, 3.8 * rows), sharey=True, squeeze=False)
     for ax, runs in zip(axes.flat, ablations, strict=False):
         budget = budget_of(runs)
-        name = runs.variant[len(ABLATION_PREFIX):]
-        known = {i.name: i.what for i in INGREDIENTS}
         plot_against_steps([recipe, runs], list(levels), window, ax=ax,  # two lines: fits a panel
-                           title=f"without {name}" + (f"\n({known[name]})" if name in known else ""))
+                           title="without " + _ingredient_text(runs.variant, between="\n"))
         ax.axvline(budget, color="black", linestyle=":", linewidth=1)
         ax.set_xlim(0, budget * 1.04)  # the recipe trains on; only its first `budget` steps count
         ax.title.set_fontsize(9)
