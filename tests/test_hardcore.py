@@ -365,6 +365,9 @@ def test_the_keep_reading_counts_the_episodes_the_ingredient_can_thin_out(tmp_pa
     assert text.endswith("minus the keep ablation's is +75.0 on seed 0 (1 episode to thin out), "
                          "+80.0 on seed 1 (5 episodes to thin out) and +110.0 on seed 2 (9 "
                          "episodes to thin out).")
+    assert hardcore.keep_reading(recipe, ablation=keep) == text  # at the ablation's budget
+    with pytest.raises(ValueError, match="budget of 60,000 steps, not at 30,000"):
+        hardcore.keep_reading(recipe, steps=30_000, ablation=keep)
 
 
 def test_a_run_is_compared_only_where_it_has_got_to(tmp_path):

@@ -963,12 +963,19 @@ def fall_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns], courses:
         + (": it does not even walk the grass up to the first obstacle." if short_of_first else "."))
 
 
-def keep_reading(recipe: AlgorithmRuns, steps: int = ABLATION_STEPS,
+def keep_reading(recipe: AlgorithmRuns, steps: int | None = None,
                  ablation: AlgorithmRuns | None = None) -> str:
     """What the keep ablation can show by step `steps`: keep_successes only thins out episodes
     that return at least success_return, so count those in the recipe's training episodes that
     ended by then, and, given the keep ablation's runs, set each seed's count beside how far the
-    recipe leads the ablation there; empty until a run of the recipe has got that far."""
+    recipe leads the ablation there (compare_with_recipe's numbers, so `steps` is the ablation's
+    budget, by default ABLATION_STEPS without one); empty until a run of the recipe has got that
+    far."""
+    comparison = compare_with_recipe(recipe, ablation) if ablation else None
+    if comparison and steps not in (None, comparison.steps):
+        raise ValueError(f"the keep ablation's runs are compared at their budget of "
+                         f"{comparison.steps:,} steps, not at {steps:,}")
+    steps = comparison.steps if comparison else steps or ABLATION_STEPS
     reached = [a for a in recipe.agents if int(a.metrics["env_steps"].iloc[-1]) >= steps]
     if not reached:
         return ""
@@ -998,9 +1005,10 @@ def keep_reading(recipe: AlgorithmRuns, steps: int = ABLATION_STEPS,
                  "transition enters the buffer: at once, instead of when its episode ends. There "
                  "the keep ablation at this budget measures that difference and the luck of the "
                  "draw, not the ingredient.")
-    theirs = {a.seed: return_before(a, steps) for a in ablation.agents} if ablation else {}
-    pairs = [(a.seed, n, return_before(a, steps) - theirs[a.seed])
-             for a, n in zip(reached, counts, strict=True) if np.isfinite(theirs.get(a.seed, np.nan))]
+    count_of = {a.seed: n for a, n in zip(reached, counts, strict=True)}
+    pairs = ([(seed, count_of[seed], ours - theirs) for seed, ours, theirs
+              in zip(comparison.seeds, comparison.recipe, comparison.ablation, strict=True)]
+             if comparison else [])
     if pairs:
         text += (f" Seed by seed, the recipe's {_window_text(steps)} minus the keep ablation's is "
                  + join_names(f"{d:+.1f} on seed {seed} ({n} episode{'s' if n != 1 else ''} to "
