@@ -44,8 +44,10 @@ def fake_run(folder: Path, algo: str, seed: int, eval_mean: float | None, config
     pd.DataFrame({"episode": episode, "env_steps": episode * steps_per_episode,
                   "return": np.linspace(-110, 0 if eval_mean is None else eval_mean, episodes),
                   "length": steps_per_episode,
-                  "wall_seconds": episode / episodes * hours * 3600}).to_csv(run / rundir.METRICS,
-                                                                           index=False)
+                  "wall_seconds": episode / episodes * hours * 3600,
+                  "noise_std": values.get("exploration_noise", 0.0)  # as TD3 logs it
+                  * values.get("noise_decay", 1.0) ** (episode - 1)}).to_csv(run / rundir.METRICS,
+                                                                             index=False)
     rng = np.random.default_rng(seed)
     for mean, file in ((eval_mean, rundir.EVAL), (hardcore_mean, rundir.eval_file(HARDCORE_ENV_ID))):
         if mean is not None:
@@ -323,6 +325,55 @@ def test_the_other_ablations_say_their_seeds_where_they_differ(tmp_path):
     assert "on seeds 0-2: turning off keep (the buffer keeps mostly the episodes that went wrong) " \
            "costs the most: it moves the mean by -88.3." in text
     assert "The others move it by -5.0 (noise, seed 0)." in text
+
+
+def fake_noise_ablation(root: Path, eval_means: dict[int, float]) -> None:
+    for seed, mean in eval_means.items():  # its training curve climbs to its evaluation
+        fake_run(root / HARDCORE_ENV_ID / "td3_hardcore-no-noise", "td3", seed, eval_mean=mean,
+                 steps_per_episode=1000,
+                 config=recipe_config(exploration_noise=0.3, noise_decay=0.99, total_steps=60 * 1000))
+
+
+def test_an_ablation_that_raises_the_mean_is_said_to(tmp_path):
+    root = fake_results(tmp_path)
+    fake_noise_ablation(root, {0: 300.0})  # its 60 episodes average 95.0, the recipe's 70.0
+    recipe, ablations = hardcore.recipe_runs(root), hardcore.ablation_runs(root)
+    text = hardcore.ablation_summary(recipe, ablations, reps=500)
+    assert "turning off keep (the buffer keeps mostly the episodes that went wrong) costs the " \
+           "most" in text and "The others move it by +25.0 (noise, seed 0)." in text
+    assert ("Turning off noise raises the mean instead of lowering it: at this budget the recipe "
+            "does better without that ingredient (one seed: an anecdote until the other seeds are "
+            "in).") in text
+    alone = hardcore.ablation_summary(recipe, [a for a in ablations if a.variant.endswith("noise")])
+    assert alone.startswith("Measured as the mean training return of the last 100 episodes by "
+                            "step 60,000, turning off no ingredient has lowered the mean yet. "
+                            "Turning off noise raises the mean")
+    assert "costs the most" not in alone and "moves the mean" not in alone
+
+
+@pytest.mark.parametrize(("eval_means", "verdict"), [
+    ({0: 300.0}, "With fewer steps, it scores higher on every seed compared: on this evidence the "
+                 "constant noise holds the recipe back, but that is one seed, an anecdote."),
+    ({0: 240.0, 1: 200.0}, "The recipe's agents score higher on every seed compared, which their "
+                           "extra steps alone could explain."),
+    ({0: 260.0, 1: 200.0, 3: 400.0}, "The seeds disagree: the ablation's agent scores higher on 1 "
+                                     "of 2."),  # the recipe's seed 3 has no evaluation
+])
+def test_the_noise_reading_sets_evaluations_side_by_side(tmp_path, eval_means, verdict):
+    root = fake_results(tmp_path)
+    recipe = hardcore.recipe_runs(root)
+    assert hardcore.noise_reading(recipe, hardcore.ablation_runs(root)) == ""  # no noise ablation
+    fake_noise_ablation(root, eval_means)
+    text = hardcore.noise_reading(recipe, hardcore.ablation_runs(root))
+    # the recipe (its preset: 0.1, never decaying) trains for its preset's budget, each fake run
+    # for 60 episodes, so the ablation's noise ends at 0.3 * 0.99 ** 59
+    assert text.startswith("The training return flatters the noise ablation: by its last training "
+                           "episode its exploration noise had decayed from a standard deviation of "
+                           "0.3 to 0.2, while the recipe's stays at 0.1.")
+    assert f"trained for {hardcore.budget_of(recipe):,} steps, the ablation's for 60,000." in text
+    first = eval_means[0]
+    assert f"the ablation's agent scores {first:.1f} against the recipe's 250.0 on seed 0" in text
+    assert text.endswith(verdict)
 
 
 def test_ablations_come_in_the_order_of_the_ingredients_one_panel_each(tmp_path):

@@ -832,7 +832,11 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     if ablations and not compared:
         text.append("No ablation and run of the recipe have reached the same step on the same "
                     "seed yet, so there is nothing to compare.")
-    if compared:
+    if compared and compared[0][0].difference <= 0:
+        c = compared[0][0]
+        text.append(f"Measured as the {_window_text(c.steps)}, turning off no ingredient has "
+                    "lowered the mean yet.")
+    elif compared:
         c, worst = compared[0]
         text.append(f"Measured as the {_window_text(c.steps)}, on {seeds_label(c.seeds)}: "
                     f"turning off {_ingredient_text(worst.variant)} "
@@ -859,6 +863,15 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                 return f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]}{seeds})"
             text.append("The others move it by "
                         + join_names(other(c, runs) for c, runs in compared[1:]) + ".")
+    raised = [(c, runs) for c, runs in compared if c.difference < 0]
+    if raised:
+        names = join_names(runs.variant[len(ABLATION_PREFIX):] for _, runs in raised)
+        few = [runs.variant[len(ABLATION_PREFIX):] for c, runs in raised if len(c.seeds) == 1]
+        text.append(f"Turning off {names} raises the mean instead of lowering it: at this budget "
+                    "the recipe does better without "
+                    + ("that ingredient" if len(raised) == 1 else "them")
+                    + (" (one seed: an anecdote until the other seeds are in)." if len(few) == len(raised)
+                       else f"; {join_names(few)} on one seed, an anecdote." if few else "."))
     if missing:
         commands = "; ".join(f"without {i.name}, `{ablation_command(i)}`" for i in missing)
         text.append(("No ablation is committed yet. Each" if not ablations else
@@ -1014,6 +1027,42 @@ def keep_reading(recipe: AlgorithmRuns, steps: int | None = None,
                  + join_names(f"{d:+.1f} on seed {seed} ({n} episode{'s' if n != 1 else ''} to "
                               "thin out)" for seed, n, d in pairs) + ".")
     return text
+
+
+def noise_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> str:
+    """Why the evaluations, not the training return, decide the noise ablation: by its budget
+    its decaying noise is all but gone while the recipe's stays, and an evaluation episode has
+    none. Seed by seed, each evaluated agent of the ablation (trained for the ablation's budget)
+    against the recipe's agent of the same seed (trained for the recipe's); empty until both
+    have an evaluated agent on a common seed."""
+    noise = next((r for r in ablations if r.variant == ABLATION_PREFIX + "noise"), None)
+    theirs = {a.seed: a.eval_mean for a in recipe.evaluated}
+    pairs = [(a.seed, a.eval_mean, theirs[a.seed])
+             for a in (noise.evaluated if noise else []) if a.seed in theirs]
+    if not pairs:
+        return ""
+    start = noise.agents[0].config["exploration_noise"]
+    left = max(float(a.metrics["noise_std"].iloc[-1]) for a in noise.evaluated)
+    kept = float(recipe.agents[0].metrics["noise_std"].iloc[-1])
+    text = (f"The training return flatters the noise ablation: by its last training episode its "
+            f"exploration noise had decayed from a standard deviation of {start:g} to {left:.1g}, "
+            f"while the recipe's stays at {kept:g}. An evaluation episode has no noise at all, so "
+            "the evaluations are the fairer test, and what bias they have should favour the "
+            f"recipe: its agents trained for {budget_of(recipe):,} steps, the ablation's for "
+            f"{budget_of(noise):,}. Evaluated over {len(noise.evaluated[0].eval_returns)} "
+            "deterministic episodes, the ablation's agent scores "
+            + join_names(f"{ours:.1f} against the recipe's {recipe_mean:.1f} on seed {seed}"
+                         for seed, ours, recipe_mean in pairs) + ".")
+    ahead = sum(ours > recipe_mean for _, ours, recipe_mean in pairs)
+    if ahead == len(pairs):
+        verdict = (" With fewer steps, it scores higher on every seed compared: on this evidence "
+                   "the constant noise holds the recipe back")
+        return text + verdict + (", but that is one seed, an anecdote." if len(pairs) == 1 else ".")
+    if ahead == 0:
+        return text + (" The recipe's agents score higher on every seed compared, which their "
+                       "extra steps alone could explain.")
+    return text + (f" The seeds disagree: the ablation's agent scores higher on {ahead} of "
+                   f"{len(pairs)}.")
 
 
 def code_note(runs: AlgorithmRuns) -> str:
