@@ -346,8 +346,9 @@ def test_an_ablation_that_raises_the_mean_is_said_to(tmp_path):
             "in).") in text
     alone = hardcore.ablation_summary(recipe, [a for a in ablations if a.variant.endswith("noise")])
     assert alone.startswith("Measured as the mean training return of the last 100 episodes by "
-                            "step 60,000, turning off no ingredient has lowered the mean yet. "
-                            "Turning off noise raises the mean")
+                            "step 60,000, turning off no ingredient has lowered the mean yet: "
+                            "the ablations move it by +25.0 (noise, seed 0). Turning off noise "
+                            "raises the mean")
     assert "costs the most" not in alone and "moves the mean" not in alone
 
 

@@ -829,13 +829,18 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     text = []
     compared = [(compare_with_recipe(recipe, runs), runs) for runs in ablations]
     compared = sorted(((c, runs) for c, runs in compared if c.seeds), key=lambda p: -p[0].difference)
+
+    def moved(c, runs, named_seeds=None):  # its seeds too, where they are not ones named before
+        seeds = "" if c.seeds == named_seeds else f", {seeds_label(c.seeds)}"
+        return f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]}{seeds})"
+
     if ablations and not compared:
         text.append("No ablation and run of the recipe have reached the same step on the same "
                     "seed yet, so there is nothing to compare.")
     if compared and compared[0][0].difference <= 0:
-        c = compared[0][0]
-        text.append(f"Measured as the {_window_text(c.steps)}, turning off no ingredient has "
-                    "lowered the mean yet.")
+        text.append(f"Measured as the {_window_text(compared[0][0].steps)}, turning off no "
+                    "ingredient has lowered the mean yet: the ablations move it by "
+                    + join_names(moved(c, runs) for c, runs in compared) + ".")
     elif compared:
         c, worst = compared[0]
         text.append(f"Measured as the {_window_text(c.steps)}, on {seeds_label(c.seeds)}: "
@@ -858,11 +863,8 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                         f"is {p:.2f} with an interval of [{low:.2f}, {high:.2f}], which reaches "
                         f"down to one half{rough}.")
         if len(compared) > 1:
-            def other(c, runs):  # its seeds too, where they are not the ones the leader's were
-                seeds = "" if c.seeds == compared[0][0].seeds else f", {seeds_label(c.seeds)}"
-                return f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]}{seeds})"
-            text.append("The others move it by "
-                        + join_names(other(c, runs) for c, runs in compared[1:]) + ".")
+            text.append("The others move it by " + join_names(
+                moved(other, runs, named_seeds=c.seeds) for other, runs in compared[1:]) + ".")
     raised = [(c, runs) for c, runs in compared if c.difference < 0]
     if raised:
         names = join_names(runs.variant[len(ABLATION_PREFIX):] for _, runs in raised)
