@@ -350,6 +350,13 @@ def test_an_ablation_that_raises_the_mean_is_said_to(tmp_path):
                             "the ablations move it by +25.0 (noise, seed 0). Turning off noise "
                             "raises the mean")
     assert "costs the most" not in alone and "moves the mean" not in alone
+    fake_run(root / HARDCORE_ENV_ID / "td3_hardcore-no-updates", "td3", 0, eval_mean=290.0,
+             steps_per_episode=1000, config=recipe_config(tau=0.05, batch_size=128,
+                                                           buffer_size=200_000, total_steps=60_000))
+    text = hardcore.ablation_summary(recipe, hardcore.ablation_runs(root), reps=500)
+    assert ("The others move it by +20.0 (updates, seed 0) and +25.0 (noise, seed 0). Turning "
+            "off updates or noise raises the mean instead of lowering it: at this budget the "
+            "recipe does better without either (one seed") in text
 
 
 @pytest.mark.parametrize(("eval_means", "verdict"), [

@@ -867,11 +867,11 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                 moved(other, runs, named_seeds=c.seeds) for other, runs in compared[1:]) + ".")
     raised = [(c, runs) for c, runs in compared if c.difference < 0]
     if raised:
-        names = join_names(runs.variant[len(ABLATION_PREFIX):] for _, runs in raised)
+        names = join_names((runs.variant[len(ABLATION_PREFIX):] for _, runs in raised), last="or")
         few = [runs.variant[len(ABLATION_PREFIX):] for c, runs in raised if len(c.seeds) == 1]
         text.append(f"Turning off {names} raises the mean instead of lowering it: at this budget "
                     "the recipe does better without "
-                    + ("that ingredient" if len(raised) == 1 else "them")
+                    + {1: "that ingredient", 2: "either"}.get(len(raised), "any of them")
                     + (" (one seed: an anecdote until the other seeds are in)." if len(few) == len(raised)
                        else f"; {join_names(few)} on one seed, an anecdote." if few else "."))
     if missing:

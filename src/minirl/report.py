@@ -258,12 +258,12 @@ def load_agents(folder: Path) -> list[Agent]:
     return [agent for agent in (load_agent(p) for _, p in seeds) if agent is not None]
 
 
-def join_names(names) -> str:
-    """"A", "A and B", "A, B and C"."""
+def join_names(names, last: str = "and") -> str:
+    """"A", "A and B", "A, B and C" ("A or B" with last="or")."""
     names = list(names)
     if len(names) <= 1:
         return "".join(names)
-    return ", ".join(names[:-1]) + " and " + names[-1]
+    return ", ".join(names[:-1]) + f" {last} " + names[-1]
 
 
 def seeds_label(seeds) -> str:
