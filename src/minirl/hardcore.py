@@ -621,6 +621,16 @@ class Ingredient:
         return ABLATION_PREFIX + self.name
 
 
+def ablated(variant: str) -> str:
+    """The ingredient an ablation turns off: "keep" for variant hardcore-no-keep."""
+    return variant[len(ABLATION_PREFIX):]
+
+
+def ablation_of(ablations: list[AlgorithmRuns], name: str) -> AlgorithmRuns | None:
+    """The committed ablation that turns off ingredient `name`, or None."""
+    return next((runs for runs in ablations if ablated(runs.variant) == name), None)
+
+
 INGREDIENTS = (
     Ingredient("reshape", "a fall costs little, every other reward counts more",
                ("fall_penalty", "reward_scale")),
@@ -816,7 +826,7 @@ def ablation_table(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
 def _ingredient_text(variant: str, between: str = " ") -> str:
     """"keep (the buffer keeps mostly ...)" for variant hardcore-no-keep, `between` the two; its
     bare name for an ablation of something INGREDIENTS does not list."""
-    name = variant[len(ABLATION_PREFIX):]
+    name = ablated(variant)
     known = {i.name: i.what for i in INGREDIENTS}
     return f"{name}{between}({known[name]})" if name in known else name
 
@@ -832,7 +842,7 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
 
     def moved(c, runs, named_seeds=None):  # its seeds too, where they are not ones named before
         seeds = "" if c.seeds == named_seeds else f", {seeds_label(c.seeds)}"
-        return f"{-c.difference:+.1f} ({runs.variant[len(ABLATION_PREFIX):]}{seeds})"
+        return f"{-c.difference:+.1f} ({ablated(runs.variant)}{seeds})"
 
     if ablations and not compared:
         text.append("No ablation and run of the recipe have reached the same step on the same "
@@ -867,8 +877,8 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                 moved(other, runs, named_seeds=c.seeds) for other, runs in compared[1:]) + ".")
     raised = [(c, runs) for c, runs in compared if c.difference < 0]
     if raised:
-        names = join_names((runs.variant[len(ABLATION_PREFIX):] for _, runs in raised), last="or")
-        few = [runs.variant[len(ABLATION_PREFIX):] for c, runs in raised if len(c.seeds) == 1]
+        names = join_names((ablated(runs.variant) for _, runs in raised), last="or")
+        few = [ablated(runs.variant) for c, runs in raised if len(c.seeds) == 1]
         text.append(f"Turning off {names} raises the mean instead of lowering it: at this budget "
                     "the recipe does better without "
                     + {1: "that ingredient", 2: "either"}.get(len(raised), "any of them")
@@ -945,7 +955,7 @@ def fall_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns], courses:
     ablation's agents stand more often, how far its first agent gets on `courses` courses
     (reset seeds from `first_course`); empty until that ablation has an evaluated agent that
     records episode lengths."""
-    reshape = next((r for r in ablations if r.variant == INGREDIENTS[0].variant), None)
+    reshape = ablation_of(ablations, "reshape")
     recipe_counts, reshape_counts = _limit_counts(recipe), _limit_counts(reshape) if reshape else []
     if not recipe_counts or not reshape_counts:
         return ""
@@ -1037,7 +1047,7 @@ def noise_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> str:
     none. Seed by seed, each evaluated agent of the ablation (trained for the ablation's budget)
     against the recipe's agent of the same seed (trained for the recipe's); empty until both
     have an evaluated agent on a common seed."""
-    noise = next((r for r in ablations if r.variant == ABLATION_PREFIX + "noise"), None)
+    noise = ablation_of(ablations, "noise")
     theirs = {a.seed: a.eval_mean for a in recipe.evaluated}
     pairs = [(a.seed, a.eval_mean, theirs[a.seed])
              for a in (noise.evaluated if noise else []) if a.seed in theirs]
