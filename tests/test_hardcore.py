@@ -405,6 +405,23 @@ def test_ablations_come_in_the_order_of_the_ingredients_one_panel_each(tmp_path)
     plt.close(fig)
 
 
+def test_an_evaluation_beyond_the_plotted_steps_is_neither_drawn_nor_named(tmp_path):
+    import matplotlib.pyplot as plt
+
+    recipe = hardcore.recipe_runs(fake_results(tmp_path))  # evaluated at step 60,000
+    labels = {}
+    for up_to in (None, 30_000, 60_000):
+        ax = hardcore.plot_against_steps([recipe], [], up_to=up_to)
+        labels[up_to] = ax.get_legend_handles_labels()[1]
+        diamonds = [line for line in ax.lines if line.get_marker() == "D"]
+        assert len(diamonds) == (0 if up_to == 30_000 else 3)
+        if up_to:
+            assert ax.get_xlim() == pytest.approx((0, up_to))
+        plt.close(ax.figure)
+    assert "each run, evaluated" in labels[None] and "each run, evaluated" in labels[60_000]
+    assert "each run, evaluated" not in labels[30_000]
+
+
 def test_the_keep_reading_counts_the_episodes_the_ingredient_can_thin_out(tmp_path):
     recipe = hardcore.recipe_runs(fake_results(tmp_path))
     # returns climb in a straight line from -110 to 250, 280 and 310 over 60 episodes of 1,000
@@ -419,14 +436,14 @@ def test_the_keep_reading_counts_the_episodes_the_ingredient_can_thin_out(tmp_pa
     assert hardcore.keep_reading(recipe, steps=10**9) == ""  # no run has got that far
     # the keep ablation's runs climb to 100, 120 and 90: their means over the 60 episodes are
     # -5, 5 and -10, the recipe's 70, 85 and 100
-    keep = hardcore.ablation_runs(tmp_path)[0]
-    text = hardcore.keep_reading(recipe, steps=60_000, ablation=keep)
+    ablations = hardcore.ablation_runs(tmp_path)
+    text = hardcore.keep_reading(recipe, ablations, steps=60_000)
     assert text.endswith("minus the keep ablation's is +75.0 on seed 0 (1 episode to thin out), "
                          "+80.0 on seed 1 (5 episodes to thin out) and +110.0 on seed 2 (9 "
                          "episodes to thin out).")
-    assert hardcore.keep_reading(recipe, ablation=keep) == text  # at the ablation's budget
+    assert hardcore.keep_reading(recipe, ablations) == text  # at the ablation's budget
     with pytest.raises(ValueError, match="budget of 60,000 steps, not at 30,000"):
-        hardcore.keep_reading(recipe, steps=30_000, ablation=keep)
+        hardcore.keep_reading(recipe, ablations, steps=30_000)
 
 
 def test_a_run_is_compared_only_where_it_has_got_to(tmp_path):

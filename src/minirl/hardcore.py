@@ -432,11 +432,13 @@ def summary_table(groups: list[AlgorithmRuns], reps: int = stats.INTERVAL_REPS, 
 
 def plot_against_steps(groups: list[AlgorithmRuns], levels: list[tuple[float, str, str]],
                        window: int = 50, ax=None, title: str | None = None,
-                       mark_episode: int | None = None):
+                       mark_episode: int | None = None, up_to: int | None = None):
     """Every run's training return against environment steps: raw (faint) and its `window`-episode
     moving average, one colour per group; each finished run's evaluation as a diamond at its last
     step; `levels` are horizontal lines (value, label, line style). With `mark_episode`, a dot
-    where each run's episode of that number ended. Returns the axes, or None without runs."""
+    where each run's episode of that number ended. With `up_to`, the x axis ends at that step,
+    and an evaluation beyond it is neither drawn nor named in the legend. Returns the axes, or
+    None without runs."""
     import matplotlib.pyplot as plt
     import seaborn as sns
 
@@ -453,7 +455,8 @@ def plot_against_steps(groups: list[AlgorithmRuns], levels: list[tuple[float, st
             ax.plot(m["env_steps"], m["return"], color=colour, alpha=0.12, linewidth=0.5)
             ax.plot(m["env_steps"], moving_average(m["return"], window), color=colour,
                     linewidth=1.6, label=f"{label} (MA {window}, each run)" if k == 0 else None)
-            if a.finished and a.evaluation is not None:
+            shown = up_to is None or m["env_steps"].iloc[-1] <= up_to
+            if a.finished and a.evaluation is not None and shown:
                 ax.plot(m["env_steps"].iloc[-1], a.eval_mean, "D", color=colour,
                         markeredgecolor="black", markersize=6,
                         label=None if eval_labelled else "each run, evaluated")
@@ -469,6 +472,8 @@ def plot_against_steps(groups: list[AlgorithmRuns], levels: list[tuple[float, st
     from matplotlib.ticker import FuncFormatter
 
     ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if x else "0"))
+    if up_to is not None:
+        ax.set_xlim(0, up_to)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("episode return")
     if title:
@@ -907,10 +912,10 @@ def plot_ablations(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     fig, axes = plt.subplots(rows, columns, figsize=(11, 3.8 * rows), sharey=True, squeeze=False)
     for ax, runs in zip(axes.flat, ablations, strict=False):
         budget = budget_of(runs)
-        plot_against_steps([recipe, runs], list(levels), window, ax=ax,  # two lines: fits a panel
+        # the recipe trains on; only its first `budget` steps count
+        plot_against_steps([recipe, runs], list(levels), window, ax=ax, up_to=budget * 1.04,
                            title="without " + _ingredient_text(runs.variant, between="\n"))
         ax.axvline(budget, color="black", linestyle=":", linewidth=1)
-        ax.set_xlim(0, budget * 1.04)  # the recipe trains on; only its first `budget` steps count
         ax.title.set_fontsize(9)
         ax.legend(loc="upper left", fontsize=7)  # inside: the curves start low on the left
         if ax.get_subplotspec().colspan.start:  # the panels share the y axis of the first column
@@ -988,14 +993,15 @@ def fall_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns], courses:
         + (": it does not even walk the grass up to the first obstacle." if short_of_first else "."))
 
 
-def keep_reading(recipe: AlgorithmRuns, steps: int | None = None,
-                 ablation: AlgorithmRuns | None = None) -> str:
+def keep_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns] = (),
+                 steps: int | None = None) -> str:
     """What the keep ablation can show by step `steps`: keep_successes only thins out episodes
     that return at least success_return, so count those in the recipe's training episodes that
-    ended by then, and, given the keep ablation's runs, set each seed's count beside how far the
-    recipe leads the ablation there (compare_with_recipe's numbers, so `steps` is the ablation's
-    budget, by default ABLATION_STEPS without one); empty until a run of the recipe has got that
-    far."""
+    ended by then, and, where `ablations` hold the keep ablation's runs, set each seed's count
+    beside how far the recipe leads the ablation there (compare_with_recipe's numbers, so
+    `steps` is the ablation's budget, by default ABLATION_STEPS without one); empty until a run
+    of the recipe has got that far."""
+    ablation = ablation_of(list(ablations), "keep")
     comparison = compare_with_recipe(recipe, ablation) if ablation else None
     if comparison and steps not in (None, comparison.steps):
         raise ValueError(f"the keep ablation's runs are compared at their budget of "
