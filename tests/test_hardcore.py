@@ -359,13 +359,29 @@ def test_an_ablation_that_raises_the_mean_is_said_to(tmp_path):
             "recipe does better without either (one seed") in text
 
 
+def test_an_ablation_that_raises_the_mean_on_several_seeds_gets_its_interval(tmp_path):
+    root = fake_results(tmp_path)
+    # its 60 episodes average 145, 155 and 165 on seeds 0-2, above the recipe's on every seed
+    fake_noise_ablation(root, {0: 400.0, 1: 420.0, 2: 440.0})
+    text = hardcore.ablation_summary(hardcore.recipe_runs(root), hardcore.ablation_runs(root),
+                                     reps=500)
+    assert ("For noise (seeds 0-2), P(recipe > ablation) is 0.00 [0.00, 0.00]: a sure "
+            "difference. For noise the training return is also the flattering measure: the "
+            "evaluations below are the fairer test. Not measured yet") in text
+    single = hardcore.ablation_summary(hardcore.recipe_runs(root),
+                                       [a for a in hardcore.ablation_runs(root)
+                                        if a.variant.endswith("keep")], reps=500)
+    assert "P(recipe > ablation) is" not in single and "flattering" not in single
+
+
 @pytest.mark.parametrize(("eval_means", "verdict"), [
     ({0: 300.0}, "With fewer steps, it scores higher on every seed compared: on this evidence the "
                  "constant noise holds the recipe back, but that is one seed, an anecdote."),
     ({0: 240.0, 1: 200.0}, "The recipe's agents score higher on every seed compared, which their "
                            "extra steps alone could explain."),
     ({0: 260.0, 1: 200.0, 3: 400.0}, "The seeds disagree: the ablation's agent scores higher on 1 "
-                                     "of 2."),  # the recipe's seed 3 has no evaluation
+                                     "of 2. Over those seeds the ablation's agents average 230.0, "
+                                     "the recipe's 265.0."),  # the recipe's seed 3 has no evaluation
 ])
 def test_the_noise_reading_sets_evaluations_side_by_side(tmp_path, eval_means, verdict):
     root = fake_results(tmp_path)

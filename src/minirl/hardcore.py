@@ -889,6 +889,17 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
                     + {1: "that ingredient", 2: "either"}.get(len(raised), "any of them")
                     + (" (one seed: an anecdote until the other seeds are in)." if len(few) == len(raised)
                        else f"; {join_names(few)} on one seed, an anecdote." if few else "."))
+        for c, runs in raised:
+            if len(c.seeds) == 1:
+                continue
+            p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
+            sure = ("a sure difference" if high < 0.5 else
+                    "not a sure difference, its interval reaches above one half")
+            text.append(f"For {ablated(runs.variant)} ({seeds_label(c.seeds)}), P(recipe > "
+                        f"ablation) is {p:.2f} [{low:.2f}, {high:.2f}]: {sure}.")
+        if ablation_of([runs for _, runs in raised], "noise"):
+            text.append("For noise the training return is also the flattering measure: the "
+                        "evaluations below are the fairer test.")
     if missing:
         commands = "; ".join(f"without {i.name}, `{ablation_command(i)}`" for i in missing)
         text.append(("No ablation is committed yet. Each" if not ablations else
@@ -1079,8 +1090,10 @@ def noise_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> str:
     if ahead == 0:
         return text + (" The recipe's agents score higher on every seed compared, which their "
                        "extra steps alone could explain.")
+    ours, recipe_means = (np.mean([pair[k] for pair in pairs]) for k in (1, 2))
     return text + (f" The seeds disagree: the ablation's agent scores higher on {ahead} of "
-                   f"{len(pairs)}.")
+                   f"{len(pairs)}. Over those seeds the ablation's agents average {ours:.1f}, "
+                   f"the recipe's {recipe_means:.1f}.")
 
 
 def code_note(runs: AlgorithmRuns) -> str:
