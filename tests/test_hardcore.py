@@ -366,7 +366,7 @@ def test_an_ablation_that_raises_the_mean_on_several_seeds_gets_its_interval(tmp
     text = hardcore.ablation_summary(hardcore.recipe_runs(root), hardcore.ablation_runs(root),
                                      reps=500)
     assert ("For noise (seeds 0-2), P(recipe > ablation) is 0.00 [0.00, 0.00]: a sure "
-            "difference. For noise the training return is also the flattering measure: the "
+            "difference. For noise, moreover, the training return flatters the ablation: the "
             "evaluations below are the fairer test. Not measured yet") in text
     single = hardcore.ablation_summary(hardcore.recipe_runs(root),
                                        [a for a in hardcore.ablation_runs(root)

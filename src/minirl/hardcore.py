@@ -898,7 +898,7 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
             text.append(f"For {ablated(runs.variant)} ({seeds_label(c.seeds)}), P(recipe > "
                         f"ablation) is {p:.2f} [{low:.2f}, {high:.2f}]: {sure}.")
         if ablation_of([runs for _, runs in raised], "noise"):
-            text.append("For noise the training return is also the flattering measure: the "
+            text.append("For noise, moreover, the training return flatters the ablation: the "
                         "evaluations below are the fairer test.")
     if missing:
         commands = "; ".join(f"without {i.name}, `{ablation_command(i)}`" for i in missing)
