@@ -369,8 +369,8 @@ def test_an_ablation_that_raises_the_mean_on_several_seeds_gets_its_interval(tmp
             "difference. For noise, moreover, the training return flatters the ablation: the "
             "evaluations below are the fairer test. Not measured yet") in text
     single = hardcore.ablation_summary(hardcore.recipe_runs(root),
-                                       [a for a in hardcore.ablation_runs(root)
-                                        if a.variant.endswith("keep")], reps=500)
+                                       [hardcore.ablation_of(hardcore.ablation_runs(root), "keep")],
+                                       reps=500)
     assert "P(recipe > ablation) is" not in single and "flattering" not in single
 
 

@@ -1012,7 +1012,7 @@ def keep_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns] = (),
     beside how far the recipe leads the ablation there (compare_with_recipe's numbers, so
     `steps` is the ablation's budget, by default ABLATION_STEPS without one); empty until a run
     of the recipe has got that far."""
-    ablation = ablation_of(list(ablations), "keep")
+    ablation = ablation_of(ablations, "keep")
     comparison = compare_with_recipe(recipe, ablation) if ablation else None
     if comparison and steps not in (None, comparison.steps):
         raise ValueError(f"the keep ablation's runs are compared at their budget of "
@@ -1090,10 +1090,11 @@ def noise_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> str:
     if ahead == 0:
         return text + (" The recipe's agents score higher on every seed compared, which their "
                        "extra steps alone could explain.")
-    ours, recipe_means = (np.mean([pair[k] for pair in pairs]) for k in (1, 2))
+    ablation_mean = np.mean([ours for _, ours, _ in pairs])
+    recipe_mean = np.mean([theirs for _, _, theirs in pairs])
     return text + (f" The seeds disagree: the ablation's agent scores higher on {ahead} of "
-                   f"{len(pairs)}. Over those seeds the ablation's agents average {ours:.1f}, "
-                   f"the recipe's {recipe_means:.1f}.")
+                   f"{len(pairs)}. Over those seeds the ablation's agents average "
+                   f"{ablation_mean:.1f}, the recipe's {recipe_mean:.1f}.")
 
 
 def code_note(runs: AlgorithmRuns) -> str:
