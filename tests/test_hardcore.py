@@ -341,10 +341,9 @@ def test_an_ablation_that_raises_the_mean_is_said_to(tmp_path):
     text = hardcore.ablation_summary(recipe, ablations, reps=500)
     assert "turning off keep (the buffer keeps mostly the episodes that went wrong) costs the " \
            "most" in text and "The others move it by +25.0 (noise, seed 0)." in text
-    assert ("Turning off noise raises the mean instead of lowering it: at this budget the recipe "
-            "does better without that ingredient (one seed: an anecdote until the other seeds are "
-            "in).") in text
-    alone = hardcore.ablation_summary(recipe, [a for a in ablations if a.variant.endswith("noise")])
+    assert ("Turning off noise raises the mean instead of lowering it. For noise that rests on "
+            "one seed (seed 0): an anecdote until the other seeds are in.") in text
+    alone = hardcore.ablation_summary(recipe, [hardcore.ablation_of(ablations, "noise")])
     assert alone.startswith("Measured as the mean training return of the last 100 episodes by "
                             "step 60,000, turning off no ingredient has lowered the mean yet: "
                             "the ablations move it by +25.0 (noise, seed 0). Turning off noise "
@@ -355,8 +354,9 @@ def test_an_ablation_that_raises_the_mean_is_said_to(tmp_path):
                                                            buffer_size=200_000, total_steps=60_000))
     text = hardcore.ablation_summary(recipe, hardcore.ablation_runs(root), reps=500)
     assert ("The others move it by +20.0 (updates, seed 0) and +25.0 (noise, seed 0). Turning "
-            "off updates or noise raises the mean instead of lowering it: at this budget the "
-            "recipe does better without either (one seed") in text
+            "off updates or noise raises the mean instead of lowering it. For updates that rests "
+            "on one seed (seed 0): an anecdote until the other seeds are in. For noise that rests "
+            "on one seed") in text
 
 
 def test_an_ablation_that_raises_the_mean_on_several_seeds_gets_its_interval(tmp_path):
@@ -365,18 +365,21 @@ def test_an_ablation_that_raises_the_mean_on_several_seeds_gets_its_interval(tmp
     fake_noise_ablation(root, {0: 400.0, 1: 420.0, 2: 440.0})
     text = hardcore.ablation_summary(hardcore.recipe_runs(root), hardcore.ablation_runs(root),
                                      reps=500)
-    assert ("For noise (seeds 0-2), P(recipe > ablation) is 0.00 [0.00, 0.00]: a sure "
-            "difference. For noise, moreover, the training return flatters the ablation: the "
-            "evaluations below are the fairer test. Not measured yet") in text
+    assert ("Turning off noise raises the mean instead of lowering it. For noise (seeds 0-2), "
+            "P(recipe > ablation) is 0.00 [0.00, 0.00]: a sure difference, and at this budget the "
+            "recipe does better without it. Moreover, the training return flatters the noise "
+            "ablation: the evaluations below are the fairer test. Not measured yet") in text
     single = hardcore.ablation_summary(hardcore.recipe_runs(root),
                                        [hardcore.ablation_of(hardcore.ablation_runs(root), "keep")],
                                        reps=500)
-    assert "P(recipe > ablation) is" not in single and "flattering" not in single
+    assert "P(recipe > ablation) is" not in single and "flatters" not in single
 
 
 @pytest.mark.parametrize(("eval_means", "verdict"), [
-    ({0: 300.0}, "With fewer steps, it scores higher on every seed compared: on this evidence the "
-                 "constant noise holds the recipe back, but that is one seed, an anecdote."),
+    ({0: 300.0}, "With fewer steps it scores higher: on this evidence the constant noise holds "
+                 "the recipe back, but that is one seed, an anecdote."),
+    ({0: 300.0, 1: 290.0}, "With fewer steps, it scores higher on every seed compared: on this "
+                           "evidence the constant noise holds the recipe back."),
     ({0: 240.0, 1: 200.0}, "The recipe's agents score higher on every seed compared, which their "
                            "extra steps alone could explain."),
     ({0: 260.0, 1: 200.0, 3: 400.0}, "The seeds disagree: the ablation's agent scores higher on 1 "
@@ -552,3 +555,22 @@ def test_the_chapter_runs_on_fake_results(tmp_path):
     assert "280.0 ± 30.0" in outputs  # the recipe's row, in its sentence and in the closing note
     assert "turning off keep (" in outputs
     assert "no run committed yet" not in outputs
+
+
+def test_the_updates_reading_names_the_settings_and_sets_evaluations_side_by_side(tmp_path):
+    root = fake_results(tmp_path)
+    recipe = hardcore.recipe_runs(root)
+    assert hardcore.updates_reading(recipe, hardcore.ablation_runs(root)) == ""  # none committed
+    for seed, mean in ((0, 300.0), (1, 260.0)):  # against the recipe's 250.0 and 280.0
+        fake_run(root / HARDCORE_ENV_ID / "td3_hardcore-no-updates", "td3", seed, eval_mean=mean,
+                 steps_per_episode=1000, config=recipe_config(
+                     tau=0.05, batch_size=128, buffer_size=200_000, total_steps=60_000))
+    text = hardcore.updates_reading(recipe, hardcore.ablation_runs(root))
+    ours = recipe_config()
+    # in the order of the Config, as the ablation table lists them
+    assert text.startswith(f"The updates ablation trains with batch_size = 128 instead of "
+                           f"{ours['batch_size']}, tau = 0.05 instead of {ours['tau']:g} and "
+                           f"buffer_size = 200,000 instead of {ours['buffer_size']:,}.")
+    assert ("the ablation's agent scores 300.0 against the recipe's 250.0 on seed 0 and 260.0 "
+            "against the recipe's 280.0 on seed 1.") in text
+    assert text.endswith("Over those seeds the ablation's agents average 280.0, the recipe's 265.0.")

@@ -883,23 +883,23 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
     raised = [(c, runs) for c, runs in compared if c.difference < 0]
     if raised:
         names = join_names((ablated(runs.variant) for _, runs in raised), last="or")
-        few = [ablated(runs.variant) for c, runs in raised if len(c.seeds) == 1]
-        text.append(f"Turning off {names} raises the mean instead of lowering it: at this budget "
-                    "the recipe does better without "
-                    + {1: "that ingredient", 2: "either"}.get(len(raised), "any of them")
-                    + (" (one seed: an anecdote until the other seeds are in)." if len(few) == len(raised)
-                       else f"; {join_names(few)} on one seed, an anecdote." if few else "."))
-        for c, runs in raised:
+        text.append(f"Turning off {names} raises the mean instead of lowering it.")
+        for c, runs in raised:  # each on its own evidence: a seed, or several with an interval
+            name, seeds = ablated(runs.variant), seeds_label(c.seeds)
             if len(c.seeds) == 1:
-                continue
-            p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps, seed=seed)
-            sure = ("a sure difference" if high < 0.5 else
-                    "not a sure difference, its interval reaches above one half")
-            text.append(f"For {ablated(runs.variant)} ({seeds_label(c.seeds)}), P(recipe > "
-                        f"ablation) is {p:.2f} [{low:.2f}, {high:.2f}]: {sure}.")
-        if ablation_of([runs for _, runs in raised], "noise"):
-            text.append("For noise, moreover, the training return flatters the ablation: the "
-                        "evaluations below are the fairer test.")
+                text.append(f"For {name} that rests on one seed ({seeds}): an anecdote until the "
+                            "other seeds are in.")
+            else:
+                p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps,
+                                                          seed=seed)
+                sure = ("a sure difference, and at this budget the recipe does better without it"
+                        if high < 0.5 else
+                        "not a sure difference, its interval reaches above one half")
+                text.append(f"For {name} ({seeds}), P(recipe > ablation) is {p:.2f} [{low:.2f}, "
+                            f"{high:.2f}]: {sure}.")
+            if name == "noise":  # its noise has all but decayed by the budget, the recipe's not
+                text.append("Moreover, the training return flatters the noise ablation: the "
+                            "evaluations below are the fairer test.")
     if missing:
         commands = "; ".join(f"without {i.name}, `{ablation_command(i)}`" for i in missing)
         text.append(("No ablation is committed yet. Each" if not ablations else
@@ -1058,35 +1058,27 @@ def keep_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns] = (),
     return text
 
 
-def noise_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> str:
-    """Why the evaluations, not the training return, decide the noise ablation: by its budget
-    its decaying noise is all but gone while the recipe's stays, and an evaluation episode has
-    none. Seed by seed, each evaluated agent of the ablation (trained for the ablation's budget)
-    against the recipe's agent of the same seed (trained for the recipe's); empty until both
+def _evaluations_side_by_side(recipe: AlgorithmRuns, runs: AlgorithmRuns, blamed: str) -> str:
+    """Seed by seed, each evaluated agent of the ablation `runs` (trained for its budget) against
+    the recipe's agent of the same seed (trained for the recipe's), then a verdict; `blamed` names
+    what the ablation turns off, with its verb ("the constant noise holds"). Empty until both
     have an evaluated agent on a common seed."""
-    noise = ablation_of(ablations, "noise")
     theirs = {a.seed: a.eval_mean for a in recipe.evaluated}
-    pairs = [(a.seed, a.eval_mean, theirs[a.seed])
-             for a in (noise.evaluated if noise else []) if a.seed in theirs]
+    pairs = [(a.seed, a.eval_mean, theirs[a.seed]) for a in runs.evaluated if a.seed in theirs]
     if not pairs:
         return ""
-    start = noise.agents[0].config["exploration_noise"]
-    left = max(float(a.metrics["noise_std"].iloc[-1]) for a in noise.evaluated)
-    kept = float(recipe.agents[0].metrics["noise_std"].iloc[-1])
-    text = (f"The training return flatters the noise ablation: by its last training episode its "
-            f"exploration noise had decayed from a standard deviation of {start:g} to {left:.1g}, "
-            f"while the recipe's stays at {kept:g}. An evaluation episode has no noise at all, so "
-            "the evaluations are the fairer test, and what bias they have should favour the "
-            f"recipe: its agents trained for {budget_of(recipe):,} steps, the ablation's for "
-            f"{budget_of(noise):,}. Evaluated over {len(noise.evaluated[0].eval_returns)} "
-            "deterministic episodes, the ablation's agent scores "
-            + join_names(f"{ours:.1f} against the recipe's {recipe_mean:.1f} on seed {seed}"
-                         for seed, ours, recipe_mean in pairs) + ".")
+    text = (f"What bias the evaluations have should favour the recipe: its agents trained for "
+            f"{budget_of(recipe):,} steps, the ablation's for {budget_of(runs):,}. Evaluated over "
+            f"{len(runs.evaluated[0].eval_returns)} deterministic episodes, the ablation's agent "
+            "scores " + join_names(f"{ours:.1f} against the recipe's {recipe_mean:.1f} on seed "
+                                   f"{seed}" for seed, ours, recipe_mean in pairs) + ".")
     ahead = sum(ours > recipe_mean for _, ours, recipe_mean in pairs)
     if ahead == len(pairs):
-        verdict = (" With fewer steps, it scores higher on every seed compared: on this evidence "
-                   "the constant noise holds the recipe back")
-        return text + verdict + (", but that is one seed, an anecdote." if len(pairs) == 1 else ".")
+        if len(pairs) == 1:
+            return text + (f" With fewer steps it scores higher: on this evidence {blamed} the "
+                           "recipe back, but that is one seed, an anecdote.")
+        return text + (" With fewer steps, it scores higher on every seed compared: on this "
+                       f"evidence {blamed} the recipe back.")
     if ahead == 0:
         return text + (" The recipe's agents score higher on every seed compared, which their "
                        "extra steps alone could explain.")
@@ -1095,6 +1087,43 @@ def noise_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> str:
     return text + (f" The seeds disagree: the ablation's agent scores higher on {ahead} of "
                    f"{len(pairs)}. Over those seeds the ablation's agents average "
                    f"{ablation_mean:.1f}, the recipe's {recipe_mean:.1f}.")
+
+
+def noise_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> str:
+    """Why the evaluations, not the training return, decide the noise ablation: by its budget
+    its decaying noise is all but gone while the recipe's stays, and an evaluation episode has
+    none. Then its evaluated agents against the recipe's, seed by seed; empty until both have an
+    evaluated agent on a common seed."""
+    noise = ablation_of(ablations, "noise")
+    side_by_side = (_evaluations_side_by_side(recipe, noise, "the constant noise holds")
+                    if noise else "")
+    if not side_by_side:
+        return ""
+    start = noise.agents[0].config["exploration_noise"]
+    left = max(float(a.metrics["noise_std"].iloc[-1]) for a in noise.evaluated)
+    kept = float(recipe.agents[0].metrics["noise_std"].iloc[-1])
+    return (f"The training return flatters the noise ablation: by its last training episode its "
+            f"exploration noise had decayed from a standard deviation of {start:g} to {left:.1g}, "
+            f"while the recipe's stays at {kept:g}. An evaluation episode has no noise at all, so "
+            "the evaluations are the fairer test. " + side_by_side)
+
+
+def updates_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> str:
+    """The updates ablation's evaluated agents against the recipe's, seed by seed: a second
+    measure beside the training return, with the noise the same in both; empty until both have
+    an evaluated agent on a common seed."""
+    updates = ablation_of(ablations, "updates")
+    side_by_side = (_evaluations_side_by_side(recipe, updates, "TD3-FORK's target rate, batch "
+                                              "and buffer hold") if updates else "")
+    if not side_by_side:
+        return ""
+    changes = changes_from_recipe(updates.agents[0].config)
+    ours = recipe.agents[0].config
+    return ("The updates ablation trains with "
+            + join_names(f"{k} = {_shown(v)} instead of {_shown(ours[k])}"
+                         for k, v in changes.items())
+            + ". Its training noise is the recipe's, so its training return is a fair measure; "
+            "the evaluations are a second one. " + side_by_side)
 
 
 def code_note(runs: AlgorithmRuns) -> str:
