@@ -366,8 +366,9 @@ def test_an_ablation_that_raises_the_mean_on_several_seeds_gets_its_interval(tmp
     text = hardcore.ablation_summary(hardcore.recipe_runs(root), hardcore.ablation_runs(root),
                                      reps=500)
     assert ("Turning off noise raises the mean instead of lowering it. For noise (seeds 0-2), "
-            "P(recipe > ablation) is 0.00 [0.00, 0.00]: a sure difference, and at this budget the "
-            "recipe does better without it. Moreover, the training return flatters the noise "
+            "P(recipe > ablation) is 0.00 [0.00, 0.00]: its interval stays below one half, so at "
+            "this budget the recipe does better without it (with 3 seeds the interval is rough). "
+            "Moreover, the training return flatters the noise "
             "ablation: the evaluations below are the fairer test. Not measured yet") in text
     single = hardcore.ablation_summary(hardcore.recipe_runs(root),
                                        [hardcore.ablation_of(hardcore.ablation_runs(root), "keep")],

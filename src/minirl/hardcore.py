@@ -892,8 +892,9 @@ def ablation_summary(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
             else:
                 p, low, high = stats.improvement_interval(c.recipe, c.ablation, reps=reps,
                                                           seed=seed)
-                sure = ("a sure difference, and at this budget the recipe does better without it"
-                        if high < 0.5 else
+                rough = f" (with {len(c.seeds)} seeds the interval is rough)"
+                sure = ("its interval stays below one half, so at this budget the recipe does "
+                        "better without it" + rough if high < 0.5 else
                         "not a sure difference, its interval reaches above one half")
                 text.append(f"For {name} ({seeds}), P(recipe > ablation) is {p:.2f} [{low:.2f}, "
                             f"{high:.2f}]: {sure}.")
