@@ -1114,8 +1114,8 @@ def updates_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> st
     measure beside the training return, with the noise the same in both; empty until both have
     an evaluated agent on a common seed."""
     updates = ablation_of(ablations, "updates")
-    side_by_side = (_evaluations_side_by_side(recipe, updates, "TD3-FORK's target rate, batch "
-                                              "and buffer hold") if updates else "")
+    what = next(i.what for i in INGREDIENTS if i.name == "updates")  # "TD3-FORK's target rate, ..."
+    side_by_side = _evaluations_side_by_side(recipe, updates, f"{what} hold") if updates else ""
     if not side_by_side:
         return ""
     changes = changes_from_recipe(updates.agents[0].config)
