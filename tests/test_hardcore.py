@@ -65,6 +65,23 @@ def recipe_config(**changes) -> dict:
     return {**algorithms.get("td3").PRESETS["hardcore"], **changes}
 
 
+def sweep_specs(command: str) -> list:
+    """The runs a `minirl sweep` command would train, as the sweep builds them."""
+    argv = shlex.split(command)[2:]
+    args = sweep._sweep_parser([argv[0]]).parse_args(argv[1:])
+    options = {k: v for k, v in vars(args).items()
+               if v is not None and k not in ("seeds", "variant", "preset", "results",
+                                              "eval_episodes", "report_every")}
+    return sweep.build_specs([argv[0]], sweep.parse_seeds(args.seeds), options, args.variant, 100,
+                             preset=args.preset)
+
+
+def sweep_config(command: str) -> tuple[list, dict]:
+    """The keys of the runs a sweep command would train, and the first one's config."""
+    specs = sweep_specs(command)
+    return [s.key for s in specs], dataclasses.asdict(specs[0].config())
+
+
 def fake_results(root: Path) -> Path:
     """A results folder with every kind of run the chapter reads (used by the chapter test)."""
     for k, algo in enumerate(hardcore.TRANSFER_ALGORITHMS):
@@ -83,6 +100,7 @@ def fake_results(root: Path) -> Path:
     for seed, mean in enumerate((100.0, 120.0, 90.0)):  # as far as the recipe's runs here
         fake_run(hard / "td3_hardcore-no-keep", "td3", seed, eval_mean=mean, steps_per_episode=1000,
                  config=recipe_config(keep_successes=1.0, total_steps=60 * 1000), hours=3.0)
+    fake_tuning(root, {100: 100.0, 101: 120.0, 102: 80.0}, {100: 150.0})  # the lean one half done
     return root
 
 
@@ -477,13 +495,7 @@ def test_a_run_is_compared_only_where_it_has_got_to(tmp_path):
 
 @pytest.mark.parametrize("ingredient", hardcore.INGREDIENTS, ids=lambda i: i.name)
 def test_each_ablation_command_turns_off_exactly_its_ingredient(ingredient):
-    argv = shlex.split(hardcore.ablation_command(ingredient))[2:]
-    args = sweep._sweep_parser([argv[0]]).parse_args(argv[1:])
-    options = {k: v for k, v in vars(args).items()
-               if v is not None and k not in ("seeds", "variant", "preset", "results",
-                                              "eval_episodes", "report_every")}
-    specs = sweep.build_specs([argv[0]], sweep.parse_seeds(args.seeds), options, args.variant, 100,
-                              preset=args.preset)
+    specs = sweep_specs(hardcore.ablation_command(ingredient))
     assert len(specs) == 3 and specs[0].key == f"{HARDCORE_ENV_ID}/td3_{ingredient.variant}/seed0"
     config = dataclasses.asdict(specs[0].config())
     changed = hardcore.changes_from_recipe(config)
@@ -556,6 +568,7 @@ def test_the_chapter_runs_on_fake_results(tmp_path):
     assert "280.0 ± 30.0" in outputs  # the recipe's row, in its sentence and in the closing note
     assert "turning off keep (" in outputs
     assert "no run committed yet" not in outputs
+    assert "interim numbers, not a verdict" in outputs and "tune-hardcore-lean" in outputs
 
 
 def test_the_updates_reading_names_the_settings_and_sets_evaluations_side_by_side(tmp_path):
@@ -575,3 +588,80 @@ def test_the_updates_reading_names_the_settings_and_sets_evaluations_side_by_sid
     assert ("the ablation's agent scores 300.0 against the recipe's 250.0 on seed 0 and 260.0 "
             "against the recipe's 280.0 on seed 1.") in text
     assert text.endswith("Over those seeds the ablation's agents average 280.0, the recipe's 265.0.")
+    reason = hardcore.candidate_reason(recipe, hardcore.ablation_runs(root))
+    assert "on seeds 0-1 its agents, trained for 60,000 steps, evaluate at 280.0 against 265.0" in reason
+
+
+# --- a change the ablations suggest, tried on tuning seeds ----------------------------------
+
+
+def test_the_tuning_commands_train_the_recipe_and_the_candidate_on_tuning_seeds():
+    lean = hardcore.CANDIDATES[0]
+    keys, config = sweep_config(hardcore.tuning_command())
+    assert keys == [f"{HARDCORE_ENV_ID}/td3_tune-hardcore/seed{s}" for s in (100, 101, 102)]
+    assert hardcore.changes_from_recipe(config) == {}
+    assert config["total_steps"] == hardcore.TUNING_STEPS
+    keys, config = sweep_config(hardcore.tuning_command(lean))
+    assert keys[0] == f"{HARDCORE_ENV_ID}/td3_tune-hardcore-lean/seed100" and len(keys) == 3
+    changed = hardcore.changes_from_recipe(config)
+    assert set(changed) == set(lean.ingredient.fields) and config["total_steps"] == hardcore.TUNING_STEPS
+    assert changed["tau"] == algorithms.get("td3").Config().tau  # the report's, as its ablation
+    keys, config = sweep_config(hardcore.reporting_command(lean))
+    assert keys == [f"{HARDCORE_ENV_ID}/td3_hardcore-lean/seed{s}" for s in (0, 1, 2)]
+    assert set(hardcore.changes_from_recipe(config)) == set(lean.ingredient.fields)
+    assert config["total_steps"] == hardcore.recipe_values()["total_steps"]
+
+
+def fake_tuning(root: Path, recipe: dict[int, float], lean: dict[int, float],
+                lean_training: float = 0.0) -> None:
+    """Tuning runs of 1.2M steps evaluating at the given means; the lean runs' training curve
+    ends `lean_training` above their evaluation, the recipe's at it."""
+    hard = root / HARDCORE_ENV_ID
+    for seed, mean in recipe.items():
+        fake_run(hard / "td3_tune-hardcore", "td3", seed, eval_mean=mean, steps_per_episode=20_000,
+                 config=recipe_config(total_steps=hardcore.TUNING_STEPS))
+    for seed, mean in lean.items():
+        run = fake_run(hard / "td3_tune-hardcore-lean", "td3", seed, eval_mean=mean,
+                       steps_per_episode=20_000, config=recipe_config(
+                           total_steps=hardcore.TUNING_STEPS, tau=0.05, batch_size=128,
+                           buffer_size=200_000))
+        metrics = pd.read_csv(run / rundir.METRICS)
+        metrics["return"] += lean_training
+        metrics.to_csv(run / rundir.METRICS, index=False)
+
+
+def test_the_tuning_rule_waits_for_every_seed_then_names_the_next_command(tmp_path):
+    text = hardcore.tuning_summary(*hardcore.tuning_runs(tmp_path), reps=200)
+    assert text.count("minirl sweep") == 2 and "train what is missing" in text
+    fake_tuning(tmp_path, {100: 100.0, 101: 120.0, 102: 80.0}, {100: 150.0, 101: 160.0})
+    reference, candidates = hardcore.tuning_runs(tmp_path)
+    text = hardcore.tuning_summary(reference, candidates, reps=200)
+    assert "On seeds 100-101" in text and "interim numbers, not a verdict" in text
+    assert "155.0 and the recipe's at 110.0" in text
+    assert hardcore.tuning_command(hardcore.CANDIDATES[0]) in text
+    assert hardcore.tuning_command() not in text  # the recipe's seeds are all done
+    fake_run(tmp_path / HARDCORE_ENV_ID / "td3_tune-hardcore-lean", "td3", 102, eval_mean=170.0,
+             steps_per_episode=20_000, config=recipe_config(total_steps=hardcore.TUNING_STEPS))
+    reference, candidates = hardcore.tuning_runs(tmp_path)
+    verdict = hardcore.tuning_verdict(reference, candidates[0])
+    assert verdict.complete and verdict.wins
+    text = hardcore.tuning_summary(reference, candidates, reps=200)
+    assert hardcore.reporting_command(hardcore.CANDIDATES[0]) in text and "waits" not in text
+    assert "P(lean > recipe) by evaluation is 1.00" in text
+    table = hardcore.tuning_table(reference, candidates)
+    assert list(table.index) == ["tune-hardcore", "tune-hardcore-lean"]
+    assert table.loc["tune-hardcore", "changes against the recipe"] == "none"
+    assert "tau = 0.05" in table.loc["tune-hardcore-lean", "changes against the recipe"]
+
+
+def test_the_candidate_must_win_on_both_measures(tmp_path):
+    """Higher evaluations with a lower training return keep the recipe as it is."""
+    fake_tuning(tmp_path, {100: 100.0, 101: 120.0, 102: 80.0},
+                {100: 150.0, 101: 160.0, 102: 170.0}, lean_training=-200.0)
+    reference, candidates = hardcore.tuning_runs(tmp_path)
+    verdict = hardcore.tuning_verdict(reference, candidates[0])
+    assert verdict.complete and not verdict.wins
+    assert verdict.candidate_eval.mean() > verdict.recipe_eval.mean()
+    text = hardcore.tuning_summary(reference, candidates, reps=200)
+    assert "the recipe stays as it is: the lean recipe's training return is not higher" in text
+    assert "minirl sweep" not in text

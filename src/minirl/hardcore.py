@@ -10,7 +10,8 @@ Three groups of runs live under results/BipedalWalkerHardcore-v3/:
 - sac_report-hardcore/seed<N>/  the report's SAC (its Table 4, `sac.PRESETS["report-hardcore"]`),
   trained as far as the report trained it;
 - td3_hardcore/seed<N>/         our recipe (`td3.PRESETS["hardcore"]`);
-- td3_hardcore-no-<ingredient>/ the recipe with one ingredient turned off (an ablation).
+- td3_hardcore-no-<ingredient>/ the recipe with one ingredient turned off (an ablation);
+- td3_tune-hardcore[-<change>]/  the recipe, and the recipe with a change, on tuning seeds (100+).
 
 The standard walker's committed agents (results/BipedalWalker-v3/<algo>/seed<N>/) are evaluated on
 Hardcore by `make hardcore-transfer`, into eval-BipedalWalkerHardcore-v3.json beside eval.json.
@@ -32,6 +33,8 @@ from minirl.report import (
     HARDCORE_ENV_ID,
     REPORT_HARDCORE_SAC,
     REPORT_HARDCORE_STOPPED_AT,
+    TUNING_PREFIX,
+    TUNING_SEEDS_FROM,
     AlgorithmRuns,
     join_names,
     load_agents,
@@ -1125,6 +1128,204 @@ def updates_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> st
                          for k, v in changes.items())
             + ". Its training noise is the recipe's, so its training return is a fair measure; "
             "the evaluations are a second one. " + side_by_side)
+
+
+# ---------------------------------------------------------------------------------------------
+# A change the ablations suggest, tried on tuning seeds before it is reported
+# ---------------------------------------------------------------------------------------------
+# An ablation measured on the reporting seeds may point at a better recipe; adopting it there
+# would count those seeds' luck twice. So the change is trained again on tuning seeds, beside
+# the recipe on the same seeds, and it replaces the recipe only by a rule fixed before the runs
+# (`TuningVerdict.wins`).
+TUNING_SEEDS = range(TUNING_SEEDS_FROM, TUNING_SEEDS_FROM + len(RECIPE_SEEDS))  # 100-102
+TUNING_SEEDS_OPTION = f"{TUNING_SEEDS[0]}-{TUNING_SEEDS[-1]}"
+TUNING_STEPS = ABLATION_STEPS  # each tuning run trains as long as an ablation
+TUNING_REFERENCE = TUNING_PREFIX + RECIPE[1]  # "tune-hardcore": the recipe itself, on tuning seeds
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A change to the recipe that an ablation suggests: the recipe with ingredient `off` set
+    back to the report's settings, trained as variant tune-hardcore-<name>."""
+
+    name: str
+    off: str  # the ingredient it turns off, as its ablation did
+
+    @property
+    def variant(self) -> str:
+        return f"{TUNING_REFERENCE}-{self.name}"
+
+    @property
+    def reported_variant(self) -> str:  # its runs on the reporting seeds, should it win
+        return f"{RECIPE[1]}-{self.name}"
+
+    @property
+    def ingredient(self) -> Ingredient:
+        return next(i for i in INGREDIENTS if i.name == self.off)
+
+
+CANDIDATES = (Candidate("lean", "updates"),)  # the report's target rate, batch and buffer
+
+
+def _off_options(candidate: Candidate | None) -> str:
+    """The command-line options that make `candidate` out of the recipe ("" for the recipe)."""
+    values = ingredient_off(candidate.ingredient) if candidate else {}
+    return "".join(f" --{name.replace('_', '-')} {_option(value)}" for name, value in values.items())
+
+
+def candidate_reason(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
+                     candidate: Candidate = CANDIDATES[0]) -> str:
+    """Why the candidate is worth trying, from its ablation on the reporting seeds: training
+    return and evaluations against the recipe's; empty until that ablation is compared."""
+    runs = ablation_of(ablations, candidate.off)
+    c = compare_with_recipe(recipe, runs) if runs else None
+    if not c or not c.seeds:
+        return ""
+    text = (f"On {seeds_label(c.seeds)}, the {candidate.off} ablation's {_window_text(c.steps)} is "
+            f"{c.ablation.mean():.1f} against the recipe's {c.recipe.mean():.1f}")
+    recipe_evals = {a.seed: a.eval_mean for a in recipe.evaluated}
+    pairs = [(a.eval_mean, recipe_evals[a.seed]) for a in runs.evaluated if a.seed in recipe_evals]
+    if pairs:
+        ablation_mean, recipe_mean = np.mean(pairs, axis=0)
+        seeds = seeds_label(a.seed for a in runs.evaluated if a.seed in recipe_evals)
+        text += (f", and on {seeds} its agents, trained for {budget_of(runs):,} steps, evaluate "
+                 f"at {ablation_mean:.1f} against {recipe_mean:.1f} for the recipe's, trained for "
+                 f"{budget_of(recipe):,}")
+    return text + "."
+
+
+def tuning_command(candidate: Candidate | None = None) -> str:
+    """The sweep that trains the recipe (candidate None) or a candidate on the tuning seeds."""
+    variant = candidate.variant if candidate else TUNING_REFERENCE
+    return (f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --variant {variant}"
+            f"{_off_options(candidate)} --total-steps {TUNING_STEPS} --seeds {TUNING_SEEDS_OPTION}")
+
+
+def reporting_command(candidate: Candidate) -> str:
+    """The sweep that trains a candidate that won on the tuning seeds on the recipe's seeds, for
+    the recipe's full budget, into variant hardcore-<name>."""
+    return (f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --variant {candidate.reported_variant}"
+            f"{_off_options(candidate)} --seeds {RECIPE_SEEDS_OPTION}")
+
+
+def tuning_runs(root: str | Path = "results") -> tuple[AlgorithmRuns, list[AlgorithmRuns]]:
+    """The recipe on the tuning seeds, and each candidate's runs there (empty groups included)."""
+    return (hardcore_runs(RECIPE[0], TUNING_REFERENCE, root),
+            [hardcore_runs(RECIPE[0], c.variant, root) for c in CANDIDATES])
+
+
+@dataclass
+class TuningVerdict:
+    """A candidate against the recipe on the tuning seeds where both have an evaluated agent:
+    per seed, the evaluation and the training return by TUNING_STEPS of each."""
+
+    seeds: list[int]
+    recipe_eval: np.ndarray
+    candidate_eval: np.ndarray
+    recipe_return: np.ndarray
+    candidate_return: np.ndarray
+
+    @property
+    def complete(self) -> bool:
+        return self.seeds == list(TUNING_SEEDS)
+
+    @property
+    def wins(self) -> bool:
+        """The rule fixed before the runs: with every tuning seed done by both, the candidate's
+        agents evaluate higher on average AND train to a higher mean return by TUNING_STEPS. Two
+        measures, so that neither the luck of 100 evaluation episodes nor that of the noisy
+        training episodes decides alone."""
+        return (self.complete and self.candidate_eval.mean() > self.recipe_eval.mean()
+                and self.candidate_return.mean() > self.recipe_return.mean())
+
+
+def tuning_verdict(reference: AlgorithmRuns, candidate: AlgorithmRuns) -> TuningVerdict:
+    ours = {a.seed: a for a in reference.evaluated if a.seed in TUNING_SEEDS}
+    theirs = {a.seed: a for a in candidate.evaluated if a.seed in TUNING_SEEDS}
+    seeds = sorted(ours.keys() & theirs.keys())
+
+    def column(agents, read):
+        return np.array([read(agents[s]) for s in seeds], dtype=float)
+
+    def trained(a):
+        return return_before(a, TUNING_STEPS)
+
+    return TuningVerdict(seeds, column(ours, lambda a: a.eval_mean),
+                         column(theirs, lambda a: a.eval_mean), column(ours, trained),
+                         column(theirs, trained))
+
+
+def tuning_table(reference: AlgorithmRuns, candidates: list[AlgorithmRuns]) -> pd.DataFrame:
+    """One row per tuning setting with runs: what it changes against the recipe, its seeds, and
+    per agent the training return by TUNING_STEPS and the evaluation of its final policy."""
+    rows = []
+    for runs in (reference, *candidates):
+        if not runs.agents:
+            continue
+        changes = changes_from_recipe(runs.agents[0].config)
+        evaluated = runs.evaluated
+        rows.append({
+            "setting": runs.variant,
+            "changes against the recipe": ", ".join(f"{k} = {_option(v)}"
+                                                    for k, v in changes.items()) or "none",
+            "steps trained": ", ".join(f"{int(a.metrics['env_steps'].iloc[-1]):,} (seed {a.seed})"
+                                       for a in runs.agents),
+            "seeds evaluated": seeds_label(a.seed for a in evaluated) if evaluated else "none yet",
+            f"training return by {TUNING_STEPS:,}": (_mean_std([return_before(a, TUNING_STEPS)
+                                                                for a in evaluated])
+                                                     if evaluated else "–"),
+            "evaluation": _evaluations(runs.eval_means) if evaluated else "–",
+            "each agent": ", ".join(f"{a.eval_mean:.1f} (seed {a.seed})" for a in evaluated) or "–",
+            "core-hours": f"{core_hours(runs):.1f}"})
+    return pd.DataFrame(rows).set_index("setting") if rows else pd.DataFrame()
+
+
+def tuning_summary(reference: AlgorithmRuns, candidates: list[AlgorithmRuns],
+                   reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
+    """What the tuning runs decide, by the rule of `TuningVerdict.wins`, or what is missing."""
+    text = []
+    for candidate, runs in zip(CANDIDATES, candidates, strict=True):
+        missing = [c for c, group in ((None, reference), (candidate, runs))
+                   if not set(TUNING_SEEDS) <= {a.seed for a in group.evaluated}]
+        verdict = tuning_verdict(reference, runs)
+        n = len(verdict.seeds)
+        if n:
+            pairs = zip(verdict.seeds, verdict.candidate_eval, verdict.recipe_eval, strict=True)
+            each = join_names(f"{c:.1f} against {r:.1f} on seed {s}" for s, c, r in pairs)
+            text.append(f"On {seeds_label(verdict.seeds)}, after {TUNING_STEPS:,} steps each, "
+                        f"the {candidate.name} recipe's agents evaluate at "
+                        f"{verdict.candidate_eval.mean():.1f} and the recipe's at "
+                        f"{verdict.recipe_eval.mean():.1f} ({each}); their {_window_text(TUNING_STEPS)} "
+                        f"is {verdict.candidate_return.mean():.1f} against "
+                        f"{verdict.recipe_return.mean():.1f}.")
+            if n > 1:
+                p, low, high = stats.improvement_interval(verdict.candidate_eval,
+                                                          verdict.recipe_eval, reps=reps, seed=seed)
+                text.append(f"P({candidate.name} > recipe) by evaluation is {p:.2f} [{low:.2f}, "
+                            f"{high:.2f}] (with {n} seeds the interval is rough).")
+        if missing:
+            commands = join_names(f"`{tuning_command(c)}`" for c in missing)
+            text.append(f"The rule waits for all {len(TUNING_SEEDS)} tuning seeds of both"
+                        + (" (interim numbers, not a verdict)" if n else "") + f": {commands} "
+                        + ("train what is missing." if len(missing) > 1 else "trains what is missing."))
+            continue
+        if verdict.wins:
+            text.append(f"By the rule, the {candidate.name} recipe goes on to the reporting seeds: "
+                        f"`{reporting_command(candidate)}` trains it there for the recipe's "
+                        f"{recipe_values()['total_steps']:,} steps.")
+        else:
+            lower = [name for name, c, r in (("evaluation", verdict.candidate_eval,
+                                              verdict.recipe_eval),
+                                             ("training return", verdict.candidate_return,
+                                              verdict.recipe_return)) if c.mean() <= r.mean()]
+            text.append(f"By the rule the recipe stays as it is: the {candidate.name} recipe's "
+                        f"{join_names(lower)} {'is' if len(lower) == 1 else 'are'} not higher. "
+                        f"What the {candidate.off} ablation showed on the reporting seeds did not "
+                        "hold on fresh ones.")
+    hours = core_hours(reference) + sum(core_hours(g) for g in candidates)
+    if hours:
+        text.append(f"The tuning runs took {hours:.1f} core-hours.")
+    return " ".join(text)
 
 
 def code_note(runs: AlgorithmRuns) -> str:
