@@ -1232,9 +1232,9 @@ class TuningVerdict:
     @property
     def wins(self) -> bool:
         """The rule fixed before the runs: with every tuning seed done by both, the candidate's
-        agents evaluate higher on average AND train to a higher mean return by TUNING_STEPS. Two
-        measures, so that neither the luck of 100 evaluation episodes nor that of the noisy
-        training episodes decides alone."""
+        agents evaluate higher on average AND train to a higher mean return by TUNING_STEPS. The first
+        measures the final policy without noise, the second the run's last stretch with it; a
+        win on both is harder to get by luck than a win on either."""
         return (self.complete and self.candidate_eval.mean() > self.recipe_eval.mean()
                 and self.candidate_return.mean() > self.recipe_return.mean())
 
