@@ -637,6 +637,7 @@ def test_the_tuning_rule_waits_for_every_seed_then_names_the_next_command(tmp_pa
     reference, candidates = hardcore.tuning_runs(tmp_path)
     text = hardcore.tuning_summary(reference, candidates, reps=200)
     assert "On seeds 100-101" in text and "interim numbers, not a verdict" in text
+    assert text.endswith("core-hours so far.")
     assert "155.0 and the recipe's at 110.0" in text
     assert hardcore.tuning_command(hardcore.CANDIDATES[0]) in text
     assert hardcore.tuning_command() not in text  # the recipe's seeds are all done
@@ -648,6 +649,7 @@ def test_the_tuning_rule_waits_for_every_seed_then_names_the_next_command(tmp_pa
     text = hardcore.tuning_summary(reference, candidates, reps=200)
     assert hardcore.reporting_command(hardcore.CANDIDATES[0]) in text and "waits" not in text
     assert "P(lean > recipe) by evaluation is 1.00" in text
+    assert text.endswith(f"The tuning runs took {6 * 1.0:.1f} core-hours.")  # 6 runs of an hour
     table = hardcore.tuning_table(reference, candidates)
     assert list(table.index) == ["tune-hardcore", "tune-hardcore-lean"]
     assert table.loc["tune-hardcore", "changes against the recipe"] == "none"

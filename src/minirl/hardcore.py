@@ -1232,9 +1232,9 @@ class TuningVerdict:
     @property
     def wins(self) -> bool:
         """The rule fixed before the runs: with every tuning seed done by both, the candidate's
-        agents evaluate higher on average AND train to a higher mean return by TUNING_STEPS. The first
-        measures the final policy without noise, the second the run's last stretch with it; a
-        win on both is harder to get by luck than a win on either."""
+        agents evaluate higher on average AND train to a higher mean return by TUNING_STEPS.
+        The first measures the final policy without noise, the second the run's last stretch
+        with it; a win on both is harder to get by luck than a win on either."""
         return (self.complete and self.candidate_eval.mean() > self.recipe_eval.mean()
                 and self.candidate_return.mean() > self.recipe_return.mean())
 
@@ -1283,10 +1283,11 @@ def tuning_table(reference: AlgorithmRuns, candidates: list[AlgorithmRuns]) -> p
 def tuning_summary(reference: AlgorithmRuns, candidates: list[AlgorithmRuns],
                    reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
     """What the tuning runs decide, by the rule of `TuningVerdict.wins`, or what is missing."""
-    text = []
+    text, waiting = [], False
     for candidate, runs in zip(CANDIDATES, candidates, strict=True):
         missing = [c for c, group in ((None, reference), (candidate, runs))
                    if not set(TUNING_SEEDS) <= {a.seed for a in group.evaluated}]
+        waiting = waiting or bool(missing)
         verdict = tuning_verdict(reference, runs)
         n = len(verdict.seeds)
         if n:
@@ -1324,7 +1325,8 @@ def tuning_summary(reference: AlgorithmRuns, candidates: list[AlgorithmRuns],
                         "hold on fresh ones.")
     hours = core_hours(reference) + sum(core_hours(g) for g in candidates)
     if hours:
-        text.append(f"The tuning runs took {hours:.1f} core-hours.")
+        text.append(f"The tuning runs have taken {hours:.1f} core-hours so far." if waiting else
+                    f"The tuning runs took {hours:.1f} core-hours.")
     return " ".join(text)
 
 
