@@ -641,8 +641,7 @@ def test_the_tuning_rule_waits_for_every_seed_then_names_the_next_command(tmp_pa
     assert "155.0 and the recipe's at 110.0" in text
     assert hardcore.tuning_command(hardcore.CANDIDATES[0]) in text
     assert hardcore.tuning_command() not in text  # the recipe's seeds are all done
-    fake_run(tmp_path / HARDCORE_ENV_ID / "td3_tune-hardcore-lean", "td3", 102, eval_mean=170.0,
-             steps_per_episode=20_000, config=recipe_config(total_steps=hardcore.TUNING_STEPS))
+    fake_tuning(tmp_path, {}, {102: 170.0})
     reference, candidates = hardcore.tuning_runs(tmp_path)
     verdict = hardcore.tuning_verdict(reference, candidates[0])
     assert verdict.complete and verdict.wins

@@ -651,6 +651,10 @@ INGREDIENTS = (
 )
 
 
+def ingredient_named(name: str) -> Ingredient:
+    return next(i for i in INGREDIENTS if i.name == name)
+
+
 def recipe_values() -> dict:
     """Every Config field of the recipe: the agent's defaults with its preset on top."""
     import dataclasses
@@ -684,12 +688,16 @@ def _shown(value) -> str:
     return f"{value:,}" if isinstance(value, int) and abs(value) >= 10_000 else _option(value)
 
 
+def _off_options(ingredient: Ingredient | None) -> str:
+    """The command-line options that turn `ingredient` off (" --keep-successes 1"; "" for None)."""
+    values = ingredient_off(ingredient) if ingredient else {}
+    return "".join(f" --{name.replace('_', '-')} {_option(value)}" for name, value in values.items())
+
+
 def ablation_command(ingredient: Ingredient) -> str:
     """The sweep that trains the recipe without `ingredient`, into its own variant."""
-    options = " ".join(f"--{name.replace('_', '-')} {_option(value)}"
-                       for name, value in ingredient_off(ingredient).items())
-    return (f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --variant {ingredient.variant} "
-            f"{options} --total-steps {ABLATION_STEPS} --seeds {RECIPE_SEEDS_OPTION}")
+    return (f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --variant {ingredient.variant}"
+            f"{_off_options(ingredient)} --total-steps {ABLATION_STEPS} --seeds {RECIPE_SEEDS_OPTION}")
 
 
 def preset_changes(algo: str, preset: str) -> str:
@@ -1062,13 +1070,18 @@ def keep_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns] = (),
     return text
 
 
+def _common_evaluations(recipe: AlgorithmRuns, runs: AlgorithmRuns) -> list[tuple[int, float, float]]:
+    """(seed, evaluation of `runs`' agent, evaluation of the recipe's) on each seed both evaluated."""
+    theirs = {a.seed: a.eval_mean for a in recipe.evaluated}
+    return [(a.seed, a.eval_mean, theirs[a.seed]) for a in runs.evaluated if a.seed in theirs]
+
+
 def _evaluations_side_by_side(recipe: AlgorithmRuns, runs: AlgorithmRuns, blamed: str) -> str:
     """Seed by seed, each evaluated agent of the ablation `runs` (trained for its budget) against
     the recipe's agent of the same seed (trained for the recipe's), then a verdict; `blamed` names
     what the ablation turns off, with its verb ("the constant noise holds"). Empty until both
     have an evaluated agent on a common seed."""
-    theirs = {a.seed: a.eval_mean for a in recipe.evaluated}
-    pairs = [(a.seed, a.eval_mean, theirs[a.seed]) for a in runs.evaluated if a.seed in theirs]
+    pairs = _common_evaluations(recipe, runs)
     if not pairs:
         return ""
     text = (f"What bias the evaluations have should favour the recipe: its agents trained for "
@@ -1117,7 +1130,7 @@ def updates_reading(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns]) -> st
     measure beside the training return, with the noise the same in both; empty until both have
     an evaluated agent on a common seed."""
     updates = ablation_of(ablations, "updates")
-    what = next(i.what for i in INGREDIENTS if i.name == "updates")  # "TD3-FORK's target rate, ..."
+    what = ingredient_named("updates").what  # "TD3-FORK's target rate, batch and buffer"
     side_by_side = _evaluations_side_by_side(recipe, updates, f"{what} hold") if updates else ""
     if not side_by_side:
         return ""
@@ -1161,16 +1174,10 @@ class Candidate:
 
     @property
     def ingredient(self) -> Ingredient:
-        return next(i for i in INGREDIENTS if i.name == self.off)
+        return ingredient_named(self.off)
 
 
 CANDIDATES = (Candidate("lean", "updates"),)  # the report's target rate, batch and buffer
-
-
-def _off_options(candidate: Candidate | None) -> str:
-    """The command-line options that make `candidate` out of the recipe ("" for the recipe)."""
-    values = ingredient_off(candidate.ingredient) if candidate else {}
-    return "".join(f" --{name.replace('_', '-')} {_option(value)}" for name, value in values.items())
 
 
 def candidate_reason(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
@@ -1183,11 +1190,10 @@ def candidate_reason(recipe: AlgorithmRuns, ablations: list[AlgorithmRuns],
         return ""
     text = (f"On {seeds_label(c.seeds)}, the {candidate.off} ablation's {_window_text(c.steps)} is "
             f"{c.ablation.mean():.1f} against the recipe's {c.recipe.mean():.1f}")
-    recipe_evals = {a.seed: a.eval_mean for a in recipe.evaluated}
-    pairs = [(a.eval_mean, recipe_evals[a.seed]) for a in runs.evaluated if a.seed in recipe_evals]
-    if pairs:
-        ablation_mean, recipe_mean = np.mean(pairs, axis=0)
-        seeds = seeds_label(a.seed for a in runs.evaluated if a.seed in recipe_evals)
+    if pairs := _common_evaluations(recipe, runs):
+        ablation_mean = np.mean([ours for _, ours, _ in pairs])
+        recipe_mean = np.mean([theirs for _, _, theirs in pairs])
+        seeds = seeds_label(seed for seed, _, _ in pairs)
         text += (f", and on {seeds} its agents, trained for {budget_of(runs):,} steps, evaluate "
                  f"at {ablation_mean:.1f} against {recipe_mean:.1f} for the recipe's, trained for "
                  f"{budget_of(recipe):,}")
@@ -1198,14 +1204,15 @@ def tuning_command(candidate: Candidate | None = None) -> str:
     """The sweep that trains the recipe (candidate None) or a candidate on the tuning seeds."""
     variant = candidate.variant if candidate else TUNING_REFERENCE
     return (f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --variant {variant}"
-            f"{_off_options(candidate)} --total-steps {TUNING_STEPS} --seeds {TUNING_SEEDS_OPTION}")
+            f"{_off_options(candidate and candidate.ingredient)} --total-steps {TUNING_STEPS} "
+            f"--seeds {TUNING_SEEDS_OPTION}")
 
 
 def reporting_command(candidate: Candidate) -> str:
     """The sweep that trains a candidate that won on the tuning seeds on the recipe's seeds, for
     the recipe's full budget, into variant hardcore-<name>."""
     return (f"minirl sweep {RECIPE[0]} --preset {RECIPE[1]} --variant {candidate.reported_variant}"
-            f"{_off_options(candidate)} --seeds {RECIPE_SEEDS_OPTION}")
+            f"{_off_options(candidate.ingredient)} --seeds {RECIPE_SEEDS_OPTION}")
 
 
 def tuning_runs(root: str | Path = "results") -> tuple[AlgorithmRuns, list[AlgorithmRuns]]:
