@@ -560,6 +560,7 @@ def test_the_chapter_runs_on_fake_results(tmp_path):
     fast = json.loads((ROOT / "tests" / "chapter_parameters" / "09_hardcore.json").read_text())
     notebook = nbformat.read(prepare(ROOT / "chapters" / "09_hardcore.md", tmp_path), as_version=4)
     results = fake_results(tmp_path / "results")
+    fake_reported(results, {0: 300.0, 1: 320.0, 2: None})  # shown, though the rule has not chosen it
     notebook = parameterize_notebook(notebook, {**fast, "results_root": str(results)})
     NotebookClient(notebook, timeout=600, kernel_name="python3",
                    resources={"metadata": {"path": str(ROOT)}}).execute()
@@ -569,6 +570,7 @@ def test_the_chapter_runs_on_fake_results(tmp_path):
     assert "turning off keep (" in outputs
     assert "no run committed yet" not in outputs
     assert "interim numbers, not a verdict" in outputs and "tune-hardcore-lean" in outputs
+    assert "not adopted" in outputs and "The lean recipe's row, on the same seeds" in outputs
 
 
 def test_the_updates_reading_names_the_settings_and_sets_evaluations_side_by_side(tmp_path):
@@ -666,3 +668,47 @@ def test_the_candidate_must_win_on_both_measures(tmp_path):
     text = hardcore.tuning_summary(reference, candidates, reps=200)
     assert "the recipe stays as it is: the lean recipe's training return is not higher" in text
     assert "minirl sweep" not in text
+
+
+def fake_reported(root: Path, means: dict[int, float | None]) -> None:
+    """The lean recipe's runs on the reporting seeds, 6,000 steps of 1,000 each and 4 hours; a
+    mean of None is a run still training."""
+    for seed, mean in means.items():
+        fake_run(root / HARDCORE_ENV_ID / "td3_hardcore-lean", "td3", seed, eval_mean=mean,
+                 steps_per_episode=1000, hours=4.0, finished=mean is not None,
+                 config=recipe_config(tau=0.05, batch_size=128, buffer_size=200_000))
+
+
+def test_a_chosen_candidate_is_reported_beside_the_recipe_on_its_seeds(tmp_path):
+    lean = hardcore.CANDIDATES[0]
+    root = fake_results(tmp_path)  # the lean recipe's tuning runs are half done
+    recipe = hardcore.recipe_runs(root)
+
+    def read():
+        reported, tuning = hardcore.reported_runs(root), hardcore.tuning_runs(root)
+        return (hardcore.reported_summary(recipe, reported, *tuning, reps=200),
+                hardcore.closing_note(recipe, reported, hardcore.hardcore_groups(root), reps=200))
+
+    text, note = read()
+    assert text == ""  # no run on the reporting seeds: nothing to say
+    assert note.startswith("Its row: 3 agents (seeds 0-2), 280.0 ± 30.0 between agents, IQM")
+    assert "lean recipe's row" not in note
+    # baseline 5 h, recipe 3 x 6 h + 2 h still training, keep ablation 3 x 3 h, tuning 4 x 1 h
+    assert note.endswith("from the baseline to the tuning runs, took 38.0 core-hours.")
+
+    fake_reported(root, {0: 300.0, 1: 320.0, 2: None})  # before the rule has chosen it
+    text, note = read()
+    assert text.startswith("Runs of the lean recipe on the reporting seeds are committed, but its "
+                           "tuning runs have not won by the rule: they are shown here, not adopted.")
+    assert "2 agents (seeds 0-1) of the lean recipe are evaluated: 310.0 ± 14.1 between agents" in text
+    assert f"1 run is still training (seed 2, 60,000 steps so far); `{hardcore.reporting_command(lean)}`" in text
+    assert ("its agents evaluate at 300.0 against 250.0 on seed 0 and 320.0 against 280.0 on seed "
+            "1: 310.0 on average against 265.0.") in text
+    assert "P(lean > recipe) by evaluation is 1.00" in text
+    assert "The lean recipe's runs took 12.0 core-hours in all." in text
+    assert "The lean recipe's row, on the same seeds: 2 agents (seeds 0-1), 310.0 ± 14.1" in note
+    assert note.endswith("took 50.0 core-hours.")
+
+    fake_tuning(root, {}, {101: 160.0, 102: 170.0})  # now the rule chooses it
+    text, _ = read()
+    assert "not adopted" not in text and text.startswith("2 agents (seeds 0-1) of the lean recipe")

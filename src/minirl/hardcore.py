@@ -569,10 +569,12 @@ def few_agents_interval(runs: AlgorithmRuns, row: dict) -> list[str]:
             f"{seeds[int(own.argmax())]}), and says no more than how far apart the seeds are."]
 
 
-def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
-    """The recipe's measured row against its targets, or how to make it."""
+def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: int = 0,
+                   name: str = "the recipe", command: str = RECIPE_COMMAND) -> str:
+    """The measured row of the recipe (or of another recipe, `name`, that `command` trains on
+    the same seeds) against its targets, or how to make it."""
     if not runs.agents:
-        return (f"No run of the recipe is committed yet; `{RECIPE_COMMAND}` trains its three "
+        return (f"No run of {name} is committed yet; `{command}` trains its {len(RECIPE_SEEDS)} "
                 "agents (each resumes from its checkpoint when the sweep is cut off and run again).")
     evaluated = {a.path for a in runs.evaluated}
     training = [a for a in runs.agents if a.path not in evaluated]
@@ -580,7 +582,7 @@ def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: i
     if runs.evaluated:
         row = group_numbers(runs, reps, seed)
         n = row["agents"]
-        text.append(f"{runs.describe_agents().capitalize()} of the recipe "
+        text.append(f"{runs.describe_agents().capitalize()} of {name} "
                     f"{'are' if n > 1 else 'is'} evaluated: "
                     + (f"{row['mean']:.1f} ± {row['std']:.1f} between agents, IQM {row['iqm']:.1f} "
                        f"with a 95% interval of [{row['iqm low']:.1f}, {row['iqm high']:.1f}]."
@@ -606,8 +608,8 @@ def recipe_summary(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: i
         text.append(f"{len(training)} run{'s are' if len(training) > 1 else ' is'} still training "
                     f"({seeds_label(a.seed for a in training)}, "
                     + ", ".join(f"{int(a.metrics['env_steps'].iloc[-1]):,} steps" for a in training)
-                    + f" so far); `{RECIPE_COMMAND}` resumes {'them' if len(training) > 1 else 'it'}.")
-    text.append(f"The recipe's runs took {core_hours(runs):.1f} core-hours in all.")
+                    + f" so far); `{command}` resumes {'them' if len(training) > 1 else 'it'}.")
+    text.append(f"{name[0].upper()}{name[1:]}'s runs took {core_hours(runs):.1f} core-hours in all.")
     return " ".join(text)
 
 
@@ -1334,6 +1336,88 @@ def tuning_summary(reference: AlgorithmRuns, candidates: list[AlgorithmRuns],
     if hours:
         text.append(f"The tuning runs have taken {hours:.1f} core-hours so far." if waiting else
                     f"The tuning runs took {hours:.1f} core-hours.")
+    return " ".join(text)
+
+
+# ---------------------------------------------------------------------------------------------
+# A candidate that won on the tuning seeds, trained on the reporting seeds
+# ---------------------------------------------------------------------------------------------
+
+
+def reported_runs(root: str | Path = "results") -> list[AlgorithmRuns]:
+    """Each candidate's runs on the recipe's seeds (variant hardcore-<name>), empty groups
+    included, in the order of CANDIDATES."""
+    return [hardcore_runs(RECIPE[0], c.reported_variant, root) for c in CANDIDATES]
+
+
+def reported_summary(recipe: AlgorithmRuns, reported: list[AlgorithmRuns],
+                     reference: AlgorithmRuns, candidates: list[AlgorithmRuns],
+                     reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
+    """What each candidate measures on the reporting seeds, beside the recipe's agents of the
+    same seeds; nothing for a candidate without such runs. `reference` and `candidates` are the
+    tuning runs (`tuning_runs`), which say whether the rule chose the candidate."""
+    text = []
+    for candidate, runs, tuned in zip(CANDIDATES, reported, candidates, strict=True):
+        if not runs.agents:
+            continue
+        name = f"the {candidate.name} recipe"
+        if not tuning_verdict(reference, tuned).wins:
+            text.append(f"Runs of {name} on the reporting seeds are committed, but its tuning runs "
+                        "have not won by the rule: they are shown here, not adopted.")
+        text.append(recipe_summary(runs, reps, seed, name=name,
+                                   command=reporting_command(candidate)))
+        if pairs := _common_evaluations(recipe, runs):
+            ours = np.array([p[1] for p in pairs])
+            theirs = np.array([p[2] for p in pairs])
+            each = join_names(f"{o:.1f} against {t:.1f} on seed {s}" for s, o, t in pairs)
+            text.append(f"Seed by seed, with {budget_of(runs):,} steps of training against the "
+                        f"recipe's {budget_of(recipe):,}, its agents evaluate at {each}: "
+                        f"{ours.mean():.1f} on average against {theirs.mean():.1f}.")
+            if len(pairs) > 1:
+                p, low, high = stats.improvement_interval(ours, theirs, reps=reps, seed=seed)
+                text.append(f"P({candidate.name} > recipe) by evaluation is {p:.2f} [{low:.2f}, "
+                            f"{high:.2f}] (with {len(pairs)} seeds the interval is rough).")
+    return " ".join(text)
+
+
+def hardcore_groups(root: str | Path = "results") -> list[AlgorithmRuns]:
+    """Every group of runs trained on Hardcore (baseline, recipe, ablations, tuning runs, any
+    other), by folder name."""
+    parent = run_folder(RECIPE[0], env_id=HARDCORE_ENV_ID, root=root).parent
+    folders = sorted(f.name for f in parent.iterdir() if f.is_dir()) if parent.is_dir() else []
+    return [hardcore_runs(*name.split("_", 1), root=root) for name in folders if "_" in name]
+
+
+def row_sentence(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
+    """A group's row in one sentence: agents, mean (± std between agents), IQM (with its 95%
+    interval), the targets, and the core-hours behind it."""
+    row = group_numbers(runs, reps, seed)
+    several = row["agents"] > 1
+    spread = f" ± {row['std']:.1f} between agents" if several else ""
+    interval = f" (95% interval [{row['iqm low']:.1f}, {row['iqm high']:.1f}])" if several else ""
+    return (f"{runs.describe_agents()}, {row['mean']:.1f}{spread}, IQM {row['iqm']:.1f}{interval}, "
+            f"against the zoo's {ZOO_TARGET.algorithm} at {ZOO_TARGET.mean:.1f} and the solved "
+            f"threshold at {SOLVED:g}; {row['core-hours']:.1f} core-hours of training behind it")
+
+
+def closing_note(recipe: AlgorithmRuns, reported: list[AlgorithmRuns],
+                 all_groups: list[AlgorithmRuns], reps: int = stats.INTERVAL_REPS,
+                 seed: int = 0) -> str:
+    """The Summary's rows: the recipe's, each candidate's trained on the reporting seeds, and the
+    core-hours of every Hardcore run in `all_groups` (`hardcore_groups`)."""
+    if recipe.evaluated:
+        text = [f"Its row: {row_sentence(recipe, reps, seed)}."]
+    else:
+        text = [f"Its row is not measured yet: `{RECIPE_COMMAND}` trains its agents"
+                + (f" ({core_hours(recipe):.1f} core-hours of training committed so far)."
+                   if recipe.agents else ".")]
+    for candidate, runs in zip(CANDIDATES, reported, strict=True):
+        if runs.evaluated:
+            text.append(f"The {candidate.name} recipe's row, on the same seeds: "
+                        f"{row_sentence(runs, reps, seed)}.")
+    if hours := sum(core_hours(g) for g in all_groups):
+        text.append(f"Every Hardcore run of this chapter together, from the baseline to the "
+                    f"tuning runs, took {hours:.1f} core-hours.")
     return " ".join(text)
 
 
