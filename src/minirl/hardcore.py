@@ -339,13 +339,19 @@ def recipe_runs(root: str | Path = "results") -> AlgorithmRuns:
 def ablation_runs(root: str | Path = "results") -> list[AlgorithmRuns]:
     """Every committed ablation of the recipe (variants hardcore-no-*), in the order of
     INGREDIENTS, then any other by name."""
+    order = [i.variant for i in INGREDIENTS]
+    groups = [g for g in hardcore_groups(root)
+              if g.algo == RECIPE[0] and g.variant.startswith(ABLATION_PREFIX) and g.agents]
+    return sorted(groups, key=lambda g: (order.index(g.variant) if g.variant in order
+                                         else len(order), g.variant))
+
+
+def hardcore_groups(root: str | Path = "results") -> list[AlgorithmRuns]:
+    """Every group of runs trained on Hardcore (baseline, recipe, ablations, tuning runs, any
+    other), by folder name."""
     parent = run_folder(RECIPE[0], env_id=HARDCORE_ENV_ID, root=root).parent
-    prefix = f"{RECIPE[0]}_{ABLATION_PREFIX}"
-    order = [f"{RECIPE[0]}_{i.variant}" for i in INGREDIENTS]
-    folders = sorted((f for f in parent.glob(f"{prefix}*") if f.is_dir()),
-                     key=lambda f: (order.index(f.name) if f.name in order else len(order), f.name))
-    groups = [hardcore_runs(RECIPE[0], f.name[len(RECIPE[0]) + 1:], root) for f in folders]
-    return [g for g in groups if g.agents]
+    folders = sorted(f.name for f in parent.iterdir() if f.is_dir()) if parent.is_dir() else []
+    return [hardcore_runs(*name.split("_", 1), root=root) for name in folders if "_" in name]
 
 
 def wall_hours(agent) -> float:
@@ -1289,6 +1295,16 @@ def tuning_table(reference: AlgorithmRuns, candidates: list[AlgorithmRuns]) -> p
     return pd.DataFrame(rows).set_index("setting") if rows else pd.DataFrame()
 
 
+def _improvement_sentence(candidate: Candidate, ours: np.ndarray, theirs: np.ndarray,
+                          reps: int, seed: int) -> list[str]:
+    """P(candidate > recipe) by evaluation with its interval, seed against seed; none for one seed."""
+    if len(ours) < 2:
+        return []
+    p, low, high = stats.improvement_interval(ours, theirs, reps=reps, seed=seed)
+    return [f"P({candidate.name} > recipe) by evaluation is {p:.2f} [{low:.2f}, {high:.2f}] "
+            f"(with {len(ours)} seeds the interval is rough)."]
+
+
 def tuning_summary(reference: AlgorithmRuns, candidates: list[AlgorithmRuns],
                    reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
     """What the tuning runs decide, by the rule of `TuningVerdict.wins`, or what is missing."""
@@ -1308,11 +1324,8 @@ def tuning_summary(reference: AlgorithmRuns, candidates: list[AlgorithmRuns],
                         f"{verdict.recipe_eval.mean():.1f} ({each}); their {_window_text(TUNING_STEPS)} "
                         f"is {verdict.candidate_return.mean():.1f} against "
                         f"{verdict.recipe_return.mean():.1f}.")
-            if n > 1:
-                p, low, high = stats.improvement_interval(verdict.candidate_eval,
-                                                          verdict.recipe_eval, reps=reps, seed=seed)
-                text.append(f"P({candidate.name} > recipe) by evaluation is {p:.2f} [{low:.2f}, "
-                            f"{high:.2f}] (with {n} seeds the interval is rough).")
+            text.extend(_improvement_sentence(candidate, verdict.candidate_eval,
+                                              verdict.recipe_eval, reps, seed))
         if missing:
             commands = join_names(f"`{tuning_command(c)}`" for c in missing)
             text.append(f"The rule waits for all {len(TUNING_SEEDS)} tuning seeds of both"
@@ -1373,19 +1386,8 @@ def reported_summary(recipe: AlgorithmRuns, reported: list[AlgorithmRuns],
             text.append(f"Seed by seed, with {budget_of(runs):,} steps of training against the "
                         f"recipe's {budget_of(recipe):,}, its agents evaluate at {each}: "
                         f"{ours.mean():.1f} on average against {theirs.mean():.1f}.")
-            if len(pairs) > 1:
-                p, low, high = stats.improvement_interval(ours, theirs, reps=reps, seed=seed)
-                text.append(f"P({candidate.name} > recipe) by evaluation is {p:.2f} [{low:.2f}, "
-                            f"{high:.2f}] (with {len(pairs)} seeds the interval is rough).")
+            text.extend(_improvement_sentence(candidate, ours, theirs, reps, seed))
     return " ".join(text)
-
-
-def hardcore_groups(root: str | Path = "results") -> list[AlgorithmRuns]:
-    """Every group of runs trained on Hardcore (baseline, recipe, ablations, tuning runs, any
-    other), by folder name."""
-    parent = run_folder(RECIPE[0], env_id=HARDCORE_ENV_ID, root=root).parent
-    folders = sorted(f.name for f in parent.iterdir() if f.is_dir()) if parent.is_dir() else []
-    return [hardcore_runs(*name.split("_", 1), root=root) for name in folders if "_" in name]
 
 
 def row_sentence(runs: AlgorithmRuns, reps: int = stats.INTERVAL_REPS, seed: int = 0) -> str:
