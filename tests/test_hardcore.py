@@ -670,6 +670,29 @@ def test_the_candidate_must_win_on_both_measures(tmp_path):
     assert "minirl sweep" not in text
 
 
+def test_the_recipe_on_two_sets_of_seeds_says_what_seeds_alone_do(tmp_path):
+    hard = tmp_path / HARDCORE_ENV_ID
+    for seed, mean in enumerate((40.0, 60.0, 80.0)):  # 1.2M steps of 2M, past TUNING_STEPS
+        fake_run(hard / "td3_hardcore", "td3", seed, eval_mean=mean, config=recipe_config(),
+                 steps_per_episode=20_000)
+    recipe = hardcore.recipe_runs(tmp_path)
+    fake_tuning(tmp_path, {100: 100.0, 101: 120.0}, {})
+    reference, _ = hardcore.tuning_runs(tmp_path)
+    assert hardcore.seed_spread(recipe, reference) == ""  # a tuning seed is missing
+    fake_tuning(tmp_path, {102: 140.0}, {})
+    reference, _ = hardcore.tuning_runs(tmp_path)
+    # the training curves end at the evaluation, so the last 100 episodes before 1M steps
+    # (episodes 1-50 of a curve rising from -110) lie well below it
+    want = np.mean([hardcore.return_before(a, hardcore.TUNING_STEPS) for a in reference.evaluated])
+    text = hardcore.seed_spread(recipe, reference)
+    assert f"is {want:.1f} on seeds 100-102" in text and "on seeds 0-2" in text
+    assert "evaluate at 120.0 after 1,000,000 steps" in text and "at 60.0 after 2,000,000" in text  # the budget
+    gap = want - np.mean([hardcore.return_before(a, hardcore.TUNING_STEPS) for a in recipe.evaluated])
+    assert f"A gap of {gap:.1f} between two sets of 3 seeds" in text
+    short = hardcore.recipe_runs(fake_results(tmp_path / "short"))  # 60,000 steps: not that far
+    assert hardcore.seed_spread(short, reference) == ""
+
+
 def fake_reported(root: Path, means: dict[int, float | None]) -> None:
     """The lean recipe's runs on the reporting seeds, 6,000 steps of 1,000 each and 4 hours; a
     mean of None is a run still training."""

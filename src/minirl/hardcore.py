@@ -1352,6 +1352,33 @@ def tuning_summary(reference: AlgorithmRuns, candidates: list[AlgorithmRuns],
     return " ".join(text)
 
 
+def seed_spread(recipe: AlgorithmRuns, reference: AlgorithmRuns) -> str:
+    """The recipe on the tuning seeds against the recipe on the reporting seeds, by the training
+    return each run had reached at TUNING_STEPS: the same settings, only the seeds differ, so
+    the gap is a measure of what seeds alone do. Empty until every tuning seed is evaluated."""
+    tuned = [a for a in reference.evaluated if a.seed in TUNING_SEEDS]
+    reported = [a for a in recipe.evaluated if not np.isnan(return_before(a, TUNING_STEPS))]
+    if len(tuned) < len(TUNING_SEEDS) or not reported:
+        return ""
+
+    def returns(agents):
+        values = np.array([return_before(a, TUNING_STEPS) for a in agents])
+        return values, join_names(f"{v:.1f}" for v in values) + ", seed by seed"
+
+    ours, ours_each = returns(tuned)
+    theirs, theirs_each = returns(reported)
+    gap = abs(ours.mean() - theirs.mean())
+    return (f"The recipe's own tuning runs show how far the seeds alone move it. Its "
+            f"{_window_text(TUNING_STEPS)} is {ours.mean():.1f} on {seeds_label(a.seed for a in tuned)} "
+            f"({ours_each}) and {theirs.mean():.1f} on {seeds_label(a.seed for a in reported)} "
+            f"({theirs_each}), with the same settings. The agents of the tuning seeds evaluate at "
+            f"{np.mean([a.eval_mean for a in tuned]):.1f} after {TUNING_STEPS:,} steps, those of "
+            f"the reporting seeds at {np.mean([a.eval_mean for a in reported]):.1f} after {budget_of(recipe):,}. "
+            f"A gap of {gap:.1f} between two sets of {len(tuned)} seeds of one recipe is the "
+            "scale to read this chapter's three-seed comparisons on: a difference of that size "
+            "or smaller may be the seeds' doing.")
+
+
 # ---------------------------------------------------------------------------------------------
 # A candidate that won on the tuning seeds, trained on the reporting seeds
 # ---------------------------------------------------------------------------------------------
