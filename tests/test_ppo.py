@@ -8,7 +8,7 @@ its failure message says which idea an edit broke.
 import numpy as np
 import pytest
 import torch
-from conftest import TINY, read_json, run_cli
+from conftest import TINY, read_json, read_metrics, run_cli, without_wall
 
 from minirl import ppo
 from minirl.evaluation import evaluate
@@ -60,6 +60,52 @@ def test_clipped_objective_gradient_vanishes_only_where_clipped(ratio, advantage
         "else (PPO paper, Eq. 7)")
 
 
+def test_clip_fraction_and_approx_kl_match_a_hand_computation():
+    ratios = torch.tensor([0.5, 1.0, 1.1, 1.5])
+    clip_fraction, approx_kl = ppo.policy_change(ratios.log(), clip_ratio=0.2)
+    assert clip_fraction == 0.5, (
+        "the clip fraction is the share of ratios outside [1 - eps, 1 + eps]: here 0.5 and 1.5 "
+        "of four")
+    by_hand = np.mean([r - 1 - np.log(r) for r in (0.5, 1.0, 1.1, 1.5)])  # 0.0673...
+    assert approx_kl == pytest.approx(by_hand, rel=1e-6), (
+        "the approximate KL is the mean of (r - 1) - log r (Schulman, 'Approximating KL "
+        "Divergence', 2020)")
+    assert isinstance(clip_fraction, float) and isinstance(approx_kl, float)
+
+
+def _one_batch(n=32, seed=0, **overrides):
+    """A fresh policy, value and optimiser, and a batch of `n` samples from that policy."""
+    torch.manual_seed(seed)
+    config = ppo.Config(env_id="Pendulum-v1", hidden_sizes=(8,), **overrides)
+    policy = ppo.GaussianPolicy(3, 1, config)
+    value = ppo._mlp(3, config.hidden_sizes, 1, 1.0, config.orthogonal_init)
+    optimizer = torch.optim.Adam([*policy.parameters(), *value.parameters()], lr=1e-2)
+    features = torch.randn(n, 3)
+    with torch.no_grad():
+        dist = policy.distribution(features)
+        actions = dist.sample()
+        log_probs = dist.log_prob(actions).sum(-1)
+    batch = {"features": features, "actions": actions, "log_probs": log_probs,
+             "advantages": torch.randn(n), "returns": torch.randn(n)}
+    return batch, policy, value, optimizer, config
+
+
+def test_update_reports_no_policy_change_on_the_first_minibatch():
+    batch, *rest, config = _one_batch(epochs=1, minibatch_size=32)
+    stats = ppo.update(batch, *rest, config)
+    assert stats["clip_fraction"] == 0.0 and stats["approx_kl"] == pytest.approx(0.0, abs=1e-10), (
+        "a single minibatch of a single epoch is scored by the policy that collected it: every "
+        "ratio is 1, so nothing is clipped and the KL is 0")
+
+
+def test_update_reports_the_policy_change_of_all_its_epochs():
+    batch, *rest, config = _one_batch(epochs=10, minibatch_size=8)
+    stats = ppo.update(batch, *rest, config)
+    assert 0.0 < stats["clip_fraction"] <= 1.0 and stats["approx_kl"] > 0.0, (
+        "after several gradient steps the policy has moved: some ratios leave the clip range "
+        f"and the approximate KL is positive (got {stats})")
+
+
 def test_gaussian_policy_log_prob():
     config = ppo.Config(env_id="Pendulum-v1", hidden_sizes=(8,), initial_log_std=-0.5)
     policy = ppo.GaussianPolicy(3, 2, config)
@@ -106,3 +152,37 @@ def test_ppo_clearly_beats_random_on_pendulum(tmp_path):
 def test_tiny_ppo_runs(tmp_path):
     assert run_cli("train", "ppo", "--env", "Pendulum-v1", "--episodes", "3", "--run-dir",
                    tmp_path / "r", *TINY["ppo"]) == 0
+
+
+# Two environments of 256 steps per batch: Pendulum's episodes (200 steps) end in pairs, the first
+# pair before the first update, the next between the first and second.
+POLICY_CHANGE_RUN = ["--env", "Pendulum-v1", "--hidden-sizes", "16,16", "--rollout-steps", "512",
+                     "--num-envs", "2", "--epochs", "2"]
+
+
+def test_training_logs_the_last_updates_clip_fraction_and_approx_kl(tmp_path):
+    assert run_cli("train", "ppo", "--episodes", "6", "--run-dir", tmp_path / "r",
+                   *POLICY_CHANGE_RUN) == 0
+    rows = read_metrics(tmp_path / "r")
+    clip = [float(r["clip_fraction"]) for r in rows]
+    kl = [float(r["approx_kl"]) for r in rows]
+    assert clip[:2] == [0.0, 0.0] and kl[:2] == [0.0, 0.0], (
+        "before the first update the policy has not moved: both columns are 0")
+    assert all(0.0 <= c <= 1.0 for c in clip) and all(k >= 0.0 for k in kl)
+    assert kl[2] > 0.0 and kl[2] == kl[3] and kl[4] != kl[2], (
+        "every episode carries the statistics of the latest update, one value per batch")
+
+
+def test_a_resumed_run_logs_the_same_clip_fraction_and_approx_kl(tmp_path):
+    assert run_cli("train", "ppo", "--episodes", "6", "--run-dir", tmp_path / "whole",
+                   *POLICY_CHANGE_RUN) == 0
+    # Stopped after the second update (episodes 3 and 4 end before it), so that episodes 5 and 6
+    # carry statistics that only the checkpoint holds.
+    assert run_cli("train", "ppo", "--episodes", "6", "--stop-after-episodes", "4", "--run-dir",
+                   tmp_path / "resumed", *POLICY_CHANGE_RUN) == 0
+    assert len(read_metrics(tmp_path / "resumed")) == 4
+    assert run_cli("train", "ppo", "--episodes", "6", "--stop-after-episodes", "6", "--resume",
+                   "--run-dir",
+                   tmp_path / "resumed", *POLICY_CHANGE_RUN) == 0
+    assert without_wall(read_metrics(tmp_path / "resumed")) == without_wall(
+        read_metrics(tmp_path / "whole"))

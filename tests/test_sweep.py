@@ -110,6 +110,31 @@ def test_check_results_finds_a_variants_runs_in_their_own_folder(tmp_path):
         "td3 seed0": "no committed run"}  # without the variant: results/Pendulum-v1/td3/
 
 
+def test_check_results_compares_only_the_columns_the_committed_run_has(tmp_path):
+    from minirl import reproduce, rundir
+
+    def metrics(name, header, rows):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / rundir.METRICS).write_text("\n".join([header, *rows]) + "\n")
+        return folder
+
+    # Trained before the agent logged clip_fraction and approx_kl; rerun by today's agent.
+    committed = metrics("committed", "episode,env_steps,return,length,wall_seconds,log_std",
+                        ["1,100,-5.0,100,1.0,0.0", "2,200,-4.0,100,2.0,0.0"])
+    fresh = metrics("fresh", "episode,env_steps,return,length,wall_seconds,log_std,"
+                    "clip_fraction,approx_kl",
+                    ["1,100,-5.0,100,3.0,0.0,0.0,0.0", "2,200,-4.0,100,4.0,0.0,0.1,0.002"])
+    assert reproduce.compare(committed, fresh, 2) == "reproduces (2 of 2 rows identical)"
+    other = metrics("other", "episode,env_steps,return,length,wall_seconds,log_std,clip_fraction",
+                    ["1,100,-5.0,100,3.0,0.0,0.0", "2,200,-4.5,100,4.0,0.0,0.1"])
+    assert reproduce.compare(committed, other, 2) == "differs from episode 2 (return -4.0 vs -4.5)"
+    lacking = metrics("lacking", "episode,env_steps,return,length,wall_seconds",
+                      ["1,100,-5.0,100,3.0", "2,200,-4.0,100,4.0"])
+    assert reproduce.compare(committed, lacking, 2).startswith("differs from episode 1 (log_std"), (
+        "a column of the committed run that the rerun lacks is a difference")
+
+
 def test_a_killed_sweep_resumes_every_run_exactly(tmp_path):
     # The tasks send their results to the driver every second here (5 s by default), so that the
     # kill after three episodes comes long before the twentieth.

@@ -154,14 +154,30 @@ def clipped_surrogate(log_prob, old_log_prob, advantages, clip_ratio: float) -> 
     ratio = torch.exp(log_prob - old_log_prob)
     clipped = ratio.clamp(1.0 - clip_ratio, 1.0 + clip_ratio)
     return -torch.min(ratio * advantages, clipped * advantages).mean()
+
+
+def policy_change(log_ratio: torch.Tensor, clip_ratio: float) -> tuple[float, float]:
+    """How far the policy has moved from pi_old, from samples of log r = log pi - log pi_old.
+
+    Returns the clip fraction, the share of samples whose ratio r lies outside [1 - eps, 1 + eps],
+    and the approximate KL divergence, the mean of (r - 1) - log r: an unbiased estimator of
+    KL(pi_old || pi) that is never negative and has a low variance (J. Schulman, "Approximating
+    KL Divergence", 2020), the one CleanRL logs as approx_kl.
+    """
+    ratio = log_ratio.exp()
+    clip_fraction = ((ratio - 1.0).abs() > clip_ratio).double().mean()
+    approx_kl = ((ratio - 1.0) - log_ratio).double().mean()
+    return float(clip_fraction), float(approx_kl)
 # ANCHOR_END: losses
 
 
 # ANCHOR: update
 def update(batch: dict, policy: GaussianPolicy, value: nn.Module, optimizer, config: Config) -> dict:
-    """`epochs` passes of minibatch gradient steps over one batch; returns the last losses."""
+    """`epochs` passes of minibatch gradient steps over one batch; returns the last losses and,
+    over every sample of every epoch, how far the policy moved (`policy_change`)."""
     params = [*policy.parameters(), *value.parameters()]
     n = batch["features"].shape[0]
+    log_ratios = []  # log pi - log pi_old of each sample as its minibatch saw it, for the logs
     for _ in range(config.epochs):
         for index in torch.randperm(n).split(config.minibatch_size):
             features, advantages = batch["features"][index], batch["advantages"][index]
@@ -171,6 +187,8 @@ def update(batch: dict, policy: GaussianPolicy, value: nn.Module, optimizer, con
             log_prob = dist.log_prob(batch["actions"][index]).sum(-1)
             policy_loss = clipped_surrogate(log_prob, batch["log_probs"][index], advantages,
                                             config.clip_ratio)
+            with torch.no_grad():  # recorded only: no part of the loss
+                log_ratios.append(log_prob - batch["log_probs"][index])
             value_loss = 0.5 * (value(features).squeeze(-1) - batch["returns"][index]).pow(2).mean()
             entropy = dist.entropy().sum(-1).mean()
             loss = policy_loss + config.vf_coef * value_loss - config.ent_coef * entropy
@@ -179,8 +197,9 @@ def update(batch: dict, policy: GaussianPolicy, value: nn.Module, optimizer, con
             if config.max_grad_norm > 0:  # Huang et al. 2022, detail 11
                 nn.utils.clip_grad_norm_(params, config.max_grad_norm)
             optimizer.step()
+    clip_fraction, approx_kl = policy_change(torch.cat(log_ratios), config.clip_ratio)
     return {"policy_loss": policy_loss.item(), "value_loss": value_loss.item(),
-            "entropy": entropy.item()}
+            "entropy": entropy.item(), "clip_fraction": clip_fraction, "approx_kl": approx_kl}
 # ANCHOR_END: update
 
 
@@ -197,8 +216,10 @@ def train(config: Config, resume: bool = False):
         optimizer = torch.optim.Adam([*policy.parameters(), *value.parameters()],
                                      lr=config.learning_rate, eps=1e-5)  # eps 1e-5: Huang et al. 2022, detail 3
         episode_returns = EpisodeTotals(config.num_envs)
-        run.start(extra_metrics=("log_std",), policy=policy, value=value, optimizer=optimizer,
-                  reward_scaler=reward_scaler, envs=envs, episode_returns=episode_returns)
+        last_update = LastUpdate()
+        run.start(extra_metrics=("log_std", "clip_fraction", "approx_kl"), policy=policy,
+                  value=value, optimizer=optimizer, reward_scaler=reward_scaler, envs=envs,
+                  episode_returns=episode_returns, last_update=last_update)
         obs = envs.obs if envs.obs is not None else envs.reset()
         steps = config.rollout_steps // config.num_envs
 
@@ -233,7 +254,8 @@ def train(config: Config, resume: bool = False):
                     if run.budget_left(ignore_stop=True):  # env_steps: this step, counted below
                         run.end_episode(total, length, may_checkpoint=False,
                                         env_steps=run.env_steps + config.num_envs,
-                                        log_std=float(policy.log_std.mean().detach()))
+                                        log_std=float(policy.log_std.mean().detach()),
+                                        **last_update.metrics())
                 episode_returns.add(rewards, done)
                 if config.normalize_reward:
                     rewards_t = reward_scaler(rewards_t, torch.as_tensor(done))
@@ -258,7 +280,7 @@ def train(config: Config, resume: bool = False):
                     "actions": batch["actions"].flatten(0, 1),
                     "log_probs": batch["log_probs"].flatten(0, 1),
                     "advantages": advantages.flatten(), "returns": returns.flatten()}
-            update(flat, policy, value, optimizer, config)
+            last_update.record(update(flat, policy, value, optimizer, config))
             run.checkpoint_if_due()  # a safe point: everything is in the checkpointed components
         envs.close()
         return run.finish(policy)
@@ -280,6 +302,24 @@ class EpisodeTotals(nn.Module):
         done_t = torch.as_tensor(done)
         self.returns.add_(torch.as_tensor(rewards, dtype=torch.float64)).masked_fill_(done_t, 0.0)
         self.lengths.add_(1).masked_fill_(done_t, 0)
+
+
+class LastUpdate(nn.Module):
+    """The clip fraction and approximate KL of the latest update, written into every episode's
+    metrics row until the next update (0 before the first: the policy has not moved yet); a
+    module, so that a checkpoint holds them and a resumed run writes the same rows."""
+
+    def __init__(self):
+        super().__init__()
+        self.register_buffer("clip_fraction", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("approx_kl", torch.zeros((), dtype=torch.float64))
+
+    def record(self, stats: dict) -> None:
+        self.clip_fraction.fill_(stats["clip_fraction"])
+        self.approx_kl.fill_(stats["approx_kl"])
+
+    def metrics(self) -> dict:
+        return {"clip_fraction": float(self.clip_fraction), "approx_kl": float(self.approx_kl)}
 
 
 def load_policy(config: Config, weights: dict, env):

@@ -6,9 +6,11 @@
 For each algorithm's committed runs (seed 0 by default), the sweep trains the same config
 again, with the run's own full budget (so that budget-dependent schedules such as PPO's
 learning-rate annealing match) but stopped after N episodes (20 by default), into a scratch
-folder. The first N rows of both metrics.csv files are then compared on every column but the wall
-time: episode, env_steps, return, length (and the agent's extra columns). Exit status 0 when every
-run reproduces, 1 when one does not.
+folder. The first N rows of both metrics.csv files are then compared on every column of the
+committed file but the wall time: episode, env_steps, return, length (and the agent's extra
+columns). A column the agent logs only since the run was trained (PPO's clip_fraction and
+approx_kl) is not compared: the committed run has no values to compare it with. Exit status 0
+when every run reproduces, 1 when one does not.
 
 A run trained without the CPU settings (`minirl.cpu_settings`) reproduces bit for bit only on a
 CPU like the one that trained it. Where its rerun differs and the CPU recorded in its provenance
@@ -57,8 +59,10 @@ def _rows(folder: Path, n: int) -> list[dict]:
 
 
 def compare(committed: Path, fresh: Path, n: int) -> str:
-    """'reproduces' or where the two runs' first `n` metrics rows part."""
+    """'reproduces' or where the two runs' first `n` metrics rows part, on the committed run's
+    columns (a column added to the agent since it was trained is not in them)."""
     old, new = _rows(committed, n), _rows(fresh, n)
+    new = [{k: v for k, v in row.items() if k in a} for row, a in zip(new, old, strict=False)]
     if len(old) < n:
         return f"cannot be compared: the committed metrics.csv has {len(old)} of the {n} rows"
     if len(new) < n:
