@@ -137,3 +137,63 @@ def test_tqc_cost_benchmark_smoke(tmp_path):
     assert table["provenance"]["git_commit"]
     assert module.main(["--calls", "0", "--out", str(out)]) == 2
     assert json.loads(out.read_text()) == table  # the refused call wrote nothing over it
+
+
+def _load_quick():
+    spec = importlib.util.spec_from_file_location("quick_bench", BENCHMARK.parent / "quick.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_quick_benchmark_times_the_report_settings_presets_and_quick_settings(tmp_path):
+    """Which settings benchmarks/quick.py times, found from the committed runs (no training)."""
+    module = _load_quick()
+    group = tmp_path / "BipedalWalker-v3"
+
+    def run(name, algo, seeds, **config):
+        for seed in seeds:
+            folder = group / name / f"seed{seed}"
+            folder.mkdir(parents=True)
+            (folder / "config.json").write_text(json.dumps(
+                {"algo": algo, "config": {"env_id": "BipedalWalker-v3", "seed": seed,
+                                          "episodes": 500, **config}, "provenance": {}}))
+
+    run("ppo", "ppo", range(5))
+    run("ppo_tuned", "ppo", range(5), fall_penalty=-10.0, anneal_lr=False, hidden_sizes=[64, 64])
+    run("ppo_long", "ppo", [0], episodes=5000)  # one agent: not a preset of five
+    run("ppo_tune-fp10", "ppo", [100, 101, 102], fall_penalty=-10.0)  # tuning, not quick
+    run("td3", "td3", range(5))
+    run("td3_tune-quick-ar3", "td3", [100, 101], action_repeat=3, gamma=0.98,
+        until_return=300.0, total_steps=500_000, snapshot_every=50_000)
+    run("random", "random", range(5))
+    settings = module.committed_settings(tmp_path)
+    assert [(s.algo, s.variant) for s in settings] == [
+        ("td3", "report"), ("td3", "tune-quick-ar3"), ("ppo", "report"), ("ppo", "tuned")]
+    quick_td3, ppo_tuned = settings[1], settings[3]
+    assert quick_td3.options == ["--action-repeat", "3", "--gamma", "0.98"]  # no budgets
+    options = dict(zip(ppo_tuned.options[::2], ppo_tuned.options[1::2], strict=True))
+    assert options == {"--fall-penalty": "-10.0", "--anneal-lr": "False", "--hidden-sizes": "64,64"}
+    config = ppo_tuned.config()
+    assert config.hidden_sizes == (64, 64) and config.anneal_lr is False
+    assert quick_td3.config().learning_starts * quick_td3.config().action_repeat == 3000
+    assert [(s.algo, s.variant) for s in module.select(settings, "ppo")] == [
+        ("ppo", "report"), ("ppo", "tuned")]
+    assert [(s.algo, s.variant) for s in module.select(settings, "ppo:tuned,td3:report")] == [
+        ("td3", "report"), ("ppo", "tuned")]
+    with pytest.raises(SystemExit, match="no such committed setting"):
+        module.select(settings, "sac")
+
+
+def test_quick_benchmark_window_spans_the_steps_asked_from_its_start():
+    import pandas as pd
+
+    module = _load_quick()
+    metrics = pd.DataFrame({"env_steps": [500, 2900, 3100, 4000, 7000, 9000, 12000],
+                            "wall_seconds": [1, 2, 3, 4, 5, 6, 7]})
+    first, last = module.window(metrics, 3000, 4000)
+    assert (first["env_steps"], last["env_steps"]) == (3100, 9000)  # the first end 4,000 on
+    first, last = module.window(metrics, 3000, 50_000)
+    assert last["env_steps"] == 12000  # stopped short: the last end
+    with pytest.raises(RuntimeError, match="fewer than two episodes"):
+        module.window(metrics, 11_000, 1000)
