@@ -163,12 +163,17 @@ def verdict(settings: list[Setting], rates: dict[str, float]) -> Setting | None:
     return min(qualified, key=lambda s: idle_minutes(s, rates))
 
 
-def bench_rates(path: Path = Path("results/bench/quick.json"), algo: str = "td3") -> dict[str, float]:
-    """{variant: environment steps per second alone} of `algo` from benchmarks/quick.py's table."""
-    path = Path(path)
+def bench_rates(path: Path = Path("results/bench/quick.json"), algo: str | None = "td3") -> dict:
+    """{variant: environment steps per second alone} of `algo` from benchmarks/quick.py's table;
+    with algo=None, those of every algorithm, {(algo, variant): steps per second} (variant
+    "report" for the report's settings). Empty while the table has not been written. A relative
+    `path` is relative to the repository, as the results roots are (chapters run in chapters/)."""
+    path = Path(path) if Path(path).is_absolute() else rundir.repo_root() / path
     if not path.is_file():
         return {}
     rows = json.loads(path.read_text())["rows"]
+    if algo is None:
+        return {(r["algo"], r["variant"]): float(r["steps_per_s"]) for r in rows}
     return {r["variant"]: float(r["steps_per_s"]) for r in rows if r["algo"] == algo}
 
 
@@ -196,3 +201,198 @@ def walks_table(s: Setting) -> pd.DataFrame:
                           "minutes to walk": w.minutes, "eval mean": w.eval_mean,
                           "eval std": w.eval_std, "eval episodes >= 300": w.eval_at_300,
                           "steps/s": w.steps_per_second} for w in s.walks]).set_index("seed")
+
+
+# ---------------------------------------------------------------------------------------------
+# Return per minute of CPU: every setting's agents against minutes of one idle core
+# ---------------------------------------------------------------------------------------------
+
+REPORT = "report"  # the variant name of the report's settings (the folder without a suffix)
+MINUTE_MARKS = (5, 10, 20, 40)
+EVALUATION, TRAINING_AVERAGE = "evaluation", "training average"
+
+
+def setting_rate(rates: dict, algo: str, variant: str | None) -> float:
+    """The environment steps per second alone of `algo` `variant` in `rates` ({(algo, variant):
+    rate}, bench_rates(algo=None)); variant None or "report" is the report's settings. A
+    setting whose rate has not been measured is an error: its minutes would be invented."""
+    key = (algo, variant or REPORT)
+    if key not in rates:
+        raise KeyError(f"no rate alone for {algo} {variant or REPORT}: time it with "
+                       f"benchmarks/quick.py (measured: {', '.join(' '.join(k) for k in rates) or 'none'})")
+    return float(rates[key])
+
+
+def run_curve(folder: Path, window: int = UNTIL_RETURN_WINDOW) -> pd.DataFrame:
+    """One finished run's return against its environment steps: columns env_steps, return,
+    episodes (evaluation episodes behind each value; 0 for a training average) and source.
+
+    Where the run has snapshot evaluations (snapshots-eval.json: each snapshot's mean return
+    over its deterministic episodes, 20), those, ended by the final policy's evaluation
+    (eval.json, 100 episodes) at the run's last step in place of any snapshot there; source
+    "evaluation". Otherwise the mean training return of the last `window` episodes at each
+    episode end, full windows only (none before episode `window`); source "training average"."""
+    folder = Path(folder)
+    metrics = pd.read_csv(folder / rundir.METRICS)
+    last = int(metrics["env_steps"].iloc[-1])
+    snapshots = folder / rundir.SNAPSHOTS_EVAL
+    if snapshots.is_file():
+        record = json.loads(snapshots.read_text())
+        points = [(int(s["env_steps"]), float(s["mean"]), len(s["returns"]))
+                  for s in record["snapshots"] if int(s["env_steps"]) < last]
+        final = json.loads((folder / rundir.EVAL).read_text())
+        points.append((last, float(final["mean"]), len(final["returns"])))
+        curve = pd.DataFrame(points, columns=["env_steps", "return", "episodes"])
+        curve["source"] = EVALUATION
+        return curve
+    ma = metrics["return"].rolling(window, min_periods=window).mean()
+    full = ma.notna()
+    return pd.DataFrame({"env_steps": metrics["env_steps"][full].to_numpy(int),
+                         "return": ma[full].to_numpy(float), "episodes": 0,
+                         "source": TRAINING_AVERAGE})
+
+
+def minute_curves(algo: str, variant: str | None, seeds, rates: dict,
+                  root: Path = Path("results"), env_id: str = DEFAULT_ENV_ID,
+                  window: int = UNTIL_RETURN_WINDOW) -> pd.DataFrame:
+    """Every finished run (one with eval.json) of `algo` `variant` on `seeds`: its return
+    against minutes of one otherwise idle core, minutes = environment steps / the setting's steps
+    per second alone (`rates`, {(algo, variant): steps/s}; see setting_rate) / 60. One row per
+    point: algo, variant ("report" for the report's settings), seed, env_steps, minutes, return,
+    episodes, source ("evaluation" or "training average", run_curve), and end_minutes (the minute
+    the run stopped training)."""
+    rate = setting_rate(rates, algo, variant)
+    group = runs.run_folder(algo, None if variant in (None, REPORT) else variant, env_id, root)
+    frames = []
+    for seed in seeds:
+        folder = group / f"seed{seed}"
+        if not (folder / rundir.EVAL).is_file():
+            continue
+        curve = run_curve(folder, window)
+        end = float(pd.read_csv(folder / rundir.METRICS)["env_steps"].iloc[-1]) / rate / 60
+        curve.insert(0, "seed", seed)
+        curve.insert(0, "variant", variant or REPORT)
+        curve.insert(0, "algo", algo)
+        curve.insert(4, "minutes", curve["env_steps"] / rate / 60)
+        curve["end_minutes"] = end
+        frames.append(curve)
+    columns = ["algo", "variant", "seed", "env_steps", "minutes", "return", "episodes", "source",
+               "end_minutes"]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=columns)
+
+
+def _curves(curves) -> pd.DataFrame:
+    return curves if isinstance(curves, pd.DataFrame) else pd.concat(list(curves), ignore_index=True)
+
+
+def value_at(curve: pd.DataFrame, minute: float) -> float:
+    """The return of one run at `minute`: its last value at or before it (a run that has stopped
+    keeps its last value); NaN where its first value comes later."""
+    before = curve[curve["minutes"] <= minute]
+    return float(before["return"].iloc[-1]) if len(before) else float("nan")
+
+
+def returns_after(curves, minutes=MINUTE_MARKS) -> pd.DataFrame:
+    """What each setting gives after each of `minutes` of one idle core, from minute_curves (one
+    frame, or several to concatenate). One row per setting, indexed by (algorithm, setting), in
+    the order the curves come; columns: (source, ""), (agents, ""), (trained min, shortest /
+    longest: the minutes its agents trained), then for each mark ("5 min", mean / min / max /
+    agents): the mean, lowest and highest over its agents of the value at that mark
+    (value_at), and how many agents have one there. Empty (NaN) where no agent has a value yet;
+    an agent without one is left out of the mean, not counted as anything."""
+    curves = _curves(curves)
+    rows, index = [], []
+    for (algo, variant), group in curves.groupby(["algo", "variant"], sort=False):
+        runs_ = [run.sort_values("minutes") for _, run in group.groupby("seed", sort=True)]
+        ends = [float(run["end_minutes"].iloc[0]) for run in runs_]
+        row = {("source", ""): " and ".join(sorted(group["source"].unique())),
+               ("agents", ""): len(runs_),
+               ("trained min", "shortest"): min(ends), ("trained min", "longest"): max(ends)}
+        for m in minutes:
+            values = np.array([value_at(run, m) for run in runs_])
+            values = values[~np.isnan(values)]
+            label = f"{m:g} min"
+            row[(label, "mean")] = float(values.mean()) if len(values) else np.nan
+            row[(label, "min")] = float(values.min()) if len(values) else np.nan
+            row[(label, "max")] = float(values.max()) if len(values) else np.nan
+            row[(label, "agents")] = len(values)
+        rows.append(row)
+        index.append((algo, variant))
+    if not rows:
+        return pd.DataFrame()
+    table = pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=["algorithm", "setting"]))
+    table.columns = pd.MultiIndex.from_tuples(table.columns)
+    return table
+
+
+def _linestyle(variant: str, seen: dict) -> str:
+    """Solid for the report's settings, dashed for the tuned preset, dotted and dash-dot in turn
+    for the others of one algorithm."""
+    if variant == REPORT:
+        return "-"
+    if variant == "tuned":
+        return "--"
+    others = (":", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 3)))
+    seen[variant] = seen.get(variant, len(seen))
+    return others[seen[variant] % len(others)]
+
+
+def plot_minute_curves(curves, ax=None, marks=MINUTE_MARKS, xmax: float | None = None,
+                       log_x: bool = False, points: int = 400):
+    """For each setting of `curves` (minute_curves, one frame or several), each agent's return
+    against minutes of one idle core (thin, as steps: a value holds until the next), and their
+    mean (thick) where every agent has a value; an agent that stopped keeps its last value in the
+    mean, as in returns_after. Colour by algorithm, line style by setting; the legend, outside the
+    axes, names each setting with its agents and its source. The marks of returns_after are
+    faint verticals; BipedalWalker's solved line is drawn. `xmax` cuts the minutes axis (at the
+    longest agent's end by default); with `log_x` it is logarithmic, ticked at the marks and at
+    their doublings. Returns the axes."""
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator
+
+    from minirl.book.plots import ALGORITHM_COLORS
+
+    curves = _curves(curves)
+    if ax is None:
+        _, ax = plt.subplots(figsize=(10, 5))
+    right = xmax or float(curves["end_minutes"].max())
+    grid = np.linspace(0, right, points)
+    seen = {}
+    for i, ((algo, variant), group) in enumerate(curves.groupby(["algo", "variant"], sort=False)):
+        color = ALGORITHM_COLORS.get(algo, f"C{i}")
+        style = _linestyle(variant, seen.setdefault(algo, {}))
+        on_grid = []
+        for _, run in group.groupby("seed", sort=True):
+            run = run.sort_values("minutes")
+            ax.plot(run["minutes"], run["return"], color=color, alpha=0.35, linewidth=0.8,
+                    drawstyle="steps-post")
+            on_grid.append([value_at(run, m) for m in grid])
+        on_grid = np.array(on_grid)
+        every = ~np.isnan(on_grid).any(axis=0) & (grid <= float(group["end_minutes"].max()))
+        n = len(on_grid)
+        source = " and ".join(sorted(group["source"].unique()))
+        ax.plot(grid[every], on_grid[:, every].mean(axis=0), color=color, linewidth=2.2,
+                linestyle=style, label=f"{algo} {variant}: mean of {n} agent{'s' if n > 1 else ''} ({source})")
+    for m in marks:
+        ax.axvline(m, color="grey", linewidth=0.6, alpha=0.4)
+    ax.axhline(WALK_RETURN, color="grey", linestyle="--", linewidth=1,
+               label=f"solved ({WALK_RETURN:g})")
+    if log_x:
+        ax.set_xscale("log")
+        left = min(marks) / 2
+        ax.set_xlim(left, right)
+        ticks, t = [], float(min(marks))
+        while t <= right:
+            ticks.append(t)
+            t *= 2
+        ax.xaxis.set_major_locator(FixedLocator(sorted({*ticks, *marks})))
+        ax.xaxis.set_minor_locator(FixedLocator([]))
+    else:
+        ax.set_xlim(0, right)
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=10, steps=[1, 2, 5, 10]))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+    ax.set_xlabel("minutes of one otherwise idle core")
+    ax.set_ylabel("return")
+    ax.set_title("Return against minutes of one idle core")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    return ax
