@@ -196,3 +196,24 @@ def test_the_minutes_plot_draws_every_agent_and_each_mean(tmp_path):
         assert labels == ["td3 report: mean of 2 agents (training average)",
                           "td3 tune-quick-a: mean of 2 agents (evaluation)", "solved (300)"]
         assert len(ax.lines) == 2 + 1 + 2 + 1 + 4 + 1  # agents, means, marks, solved line
+
+
+def _walks(steps):
+    return quick.Setting("td3", "x", {}, tuple(
+        quick.Walk(seed=i, walked=s is not None, steps=s, minutes=None, episodes=1, total_steps=1,
+                   total_minutes=1.0, eval_mean=0.0, eval_std=0.0, eval_at_300=0.0,
+                   steps_per_second=1.0) for i, s in enumerate(steps)))
+
+
+def test_a_run_that_never_walked_ranks_after_every_run_that_did():
+    assert list(quick.ranked_steps(_walks([200, None, 100]))) == [200, np.inf, 100]
+
+
+def test_four_runs_against_five_give_a_rank_test_no_smaller_than_2_in_126():
+    assert quick.smallest_p_value(4, 5) == pytest.approx(2 / 126)
+    ours = _walks([500, 600, 700, 800, 900])
+    table, p = quick.compare_with(_walks([100, 200, 300, 400]), ours)
+    assert p == pytest.approx(2 / 126)  # every one of yours walked sooner than every one of ours
+    assert list(table["your steps to walk"].iloc[:4]) == [100, 200, 300, 400]
+    _, p = quick.compare_with(_walks([100, 200, 300, None]), ours)
+    assert p > 0.05  # one of four never walking is enough to leave it open

@@ -8,6 +8,7 @@ runs (one per core) they are the minutes of that core.
 """
 
 import json
+import math
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from minirl import rundir
+from minirl import rundir, stats
 from minirl.book import runs
 from minirl.config import UNTIL_RETURN_WINDOW
 from minirl.envs import DEFAULT_ENV_ID, SOLVED_RETURN
@@ -201,6 +202,28 @@ def walks_table(s: Setting) -> pd.DataFrame:
                           "minutes to walk": w.minutes, "eval mean": w.eval_mean,
                           "eval std": w.eval_std, "eval episodes >= 300": w.eval_at_300,
                           "steps/s": w.steps_per_second} for w in s.walks]).set_index("seed")
+
+
+def ranked_steps(s: Setting) -> np.ndarray:
+    """Each run's environment steps to walk, a run that never walked ranked after every run that
+    did (as infinitely many steps): the order a rank test needs, with nothing invented."""
+    return np.array([w.steps if w.walked else np.inf for w in s.walks], dtype=float)
+
+
+def compare_with(mine: Setting, ours: Setting) -> tuple[pd.DataFrame, float]:
+    """Your runs' steps to walk beside the committed agents', seed by seed, and the two-sided
+    exact Mann-Whitney p-value of the two groups' steps to walk (runs that never walked rank
+    last): how often a split at least this uneven comes from exchangeable runs."""
+    table = pd.DataFrame({"your steps to walk": pd.Series({w.seed: w.steps for w in mine.walks}),
+                          "committed steps to walk": pd.Series({w.seed: w.steps for w in ours.walks})})
+    table.index.name = "seed"
+    return table, stats.mann_whitney_p_value(ranked_steps(mine), ranked_steps(ours))
+
+
+def smallest_p_value(n_mine: int, n_ours: int) -> float:
+    """The smallest two-sided p-value a rank test of `n_mine` runs against `n_ours` can give:
+    every one of one group's runs ahead of every one of the other's, 2 / C(n_mine + n_ours, n_mine)."""
+    return 2 / math.comb(n_mine + n_ours, n_mine)
 
 
 # ---------------------------------------------------------------------------------------------
