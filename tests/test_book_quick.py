@@ -46,6 +46,9 @@ def test_walk_of_a_run_reads_steps_minutes_and_evaluation(tmp_path):
     assert walk.walked and walk.steps == 106 * 1000 and walk.minutes == pytest.approx(106 * 6 / 60)
     assert walk.eval_mean == 300.0 and walk.eval_at_300 == 0.5
     assert walk.steps_per_second == pytest.approx(1000 / 6)
+    assert walk.peak == pytest.approx(320.0)  # the last 50 episodes all returned 320
+    fake_run(tmp_path / "seed101", [100.0] * 60 + [250.0] * 10)
+    assert quick.walk_of(tmp_path / "seed101", 101).peak == pytest.approx(100 + 150 * 10 / 50)
 
 
 def test_the_rule_needs_all_five_seeds_to_walk_then_takes_the_lowest_median(tmp_path):

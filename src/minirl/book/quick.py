@@ -42,6 +42,7 @@ class Walk:
     eval_std: float | None
     eval_at_300: float | None  # share of evaluation episodes returning 300 or more
     steps_per_second: float  # environment steps per training second over the whole run
+    peak: float | None = None  # the highest full-window moving average of training returns
 
 
 def first_walk(returns: np.ndarray, level: float = WALK_RETURN,
@@ -73,7 +74,9 @@ def walk_of(folder: Path, seed: int) -> Walk | None:
                 total_minutes=float(wall[-1]) / 60,
                 eval_mean=float(evaluation["mean"]), eval_std=float(evaluation["std"]),
                 eval_at_300=float(np.mean(eval_returns >= WALK_RETURN)),
-                steps_per_second=float(steps[-1] / wall[-1]))
+                steps_per_second=float(steps[-1] / wall[-1]),
+                peak=None if len(returns) < UNTIL_RETURN_WINDOW else float(np.convolve(
+                    returns, np.ones(UNTIL_RETURN_WINDOW) / UNTIL_RETURN_WINDOW, mode="valid").max()))
 
 
 @dataclass(frozen=True)
