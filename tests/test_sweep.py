@@ -96,6 +96,84 @@ def test_check_results_reruns_a_run_and_records_the_code_that_reproduced_it(swep
     assert verified[0]["episodes"] == 2 and verified[0]["command"].startswith("minirl check-results")
 
 
+def _refactored_repository(tmp_path, swept, edit):
+    """A git repository holding the package as committed (td3.py the bytes that trained the
+    swept run), its td3.py then edited in the working tree by `edit`; and a copy of the swept
+    td3 run as if trained without the CPU settings on another CPU, its first row changed as that
+    CPU would have changed it, so that no rerun here reproduces it."""
+    from minirl import code_identity, rundir
+
+    repo = tmp_path / "repo"
+    package = repo / "src" / "minirl"
+    shutil.copytree(code_identity.PACKAGE, package, ignore=shutil.ignore_patterns("__pycache__"))
+    git = ["git", "-C", str(repo), "-c", "user.name=test", "-c", "user.email=test@example.org"]
+    for args in (["init", "-q"], ["add", "src"], ["commit", "-q", "-m", "the runs' code"]):
+        subprocess.run([*git, *args], check=True, capture_output=True)
+    td3 = package / "td3.py"
+    old = code_identity.sha256(td3.read_bytes())
+    td3.write_text(edit(td3.read_text()))
+    results = tmp_path / "results"
+    run = results / "Pendulum-v1" / "td3" / "seed0"
+    shutil.copytree(swept[0] / "Pendulum-v1" / "td3" / "seed0", run)
+    record = json.loads((run / rundir.CONFIG).read_text())
+    assert record["provenance"]["code"]["td3.py"] == old
+    record["provenance"]["cpu_settings"] = None
+    record["provenance"]["host"]["cpu"] = "Another CPU (the one that trained the run)"
+    rundir.write_json(run / rundir.CONFIG, record)
+    lines = (run / rundir.METRICS).read_text().splitlines()
+    header, first = lines[0].split(","), lines[1].split(",")
+    first[header.index("return")] = str(float(first[header.index("return")]) + 1e-9)
+    (run / rundir.METRICS).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
+    return repo, results, old, code_identity.sha256(td3.read_bytes())
+
+
+def _check_by_equivalence(repo, results):
+    environ = {**os.environ, "PYTHONPATH": str(repo / "src")}
+    return subprocess.run([*MINIRL, "check-results", "td3", "--env", "Pendulum-v1", "--seeds", "0",
+                           "--episodes", "2", "--results", str(results), "--by-equivalence"],
+                          capture_output=True, text=True, cwd=results.parent, env=environ)
+
+
+def test_check_results_accepts_a_refactor_by_equivalence_with_the_runs_code(swept, tmp_path,
+                                                                             monkeypatch):
+    from minirl import code_identity
+
+    repo, results, old, new = _refactored_repository(
+        tmp_path, swept, lambda source: source + "\n# a comment: the same computation\n")
+    done = _check_by_equivalence(repo, results)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "td3 seed0  equivalent: its rerun differs from episode 1" in done.stdout, done.stdout
+    assert f"your td3.py and {old[:10]} (accepted for its group" in done.stdout
+    assert "give the same first 2 episodes (2 of 2 rows identical)" in done.stdout
+    entry, = code_identity.read_verified(results)["Pendulum-v1/td3/seed0"]
+    assert entry["sha256"] == new and entry["file"] == "td3.py" and entry["equivalent_to"] == old
+    assert entry["method"].startswith(f"equivalent to {old} on ")
+    assert entry["method"].endswith(": the same first 2 episodes") and entry["episodes"] == 2
+    monkeypatch.setattr(code_identity, "PACKAGE", repo / "src" / "minirl")
+    assert code_identity.check_runs("td3", [results / "Pendulum-v1" / "td3" / "seed0"], results).same
+
+
+def test_check_results_refuses_by_equivalence_a_change_of_what_is_computed(swept, tmp_path):
+    from minirl import code_identity
+
+    repo, results, old, _ = _refactored_repository(
+        tmp_path, swept, lambda source: source.replace(".min(dim=0).values", ".max(dim=0).values", 1))
+    done = _check_by_equivalence(repo, results)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "td3 seed0  not equivalent: its rerun differs from episode 1" in done.stdout, done.stdout
+    assert ": yours differs from episode" in done.stdout
+    assert code_identity.read_verified(results) == {}
+
+
+def test_check_results_by_equivalence_needs_an_accepted_version_in_git_history(swept, tmp_path):
+    repo, results, _, _ = _refactored_repository(tmp_path, swept, lambda source: source + "# x\n")
+    shutil.rmtree(repo / ".git")
+    done = _check_by_equivalence(repo, results)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr == ("minirl: error: --by-equivalence: td3 seed0 has no version of td3.py in "
+                           "git history that its group accepts (recorded or verified)\n")
+
+
 def test_check_results_finds_a_variants_runs_in_their_own_folder(tmp_path):
     from minirl import reproduce, rundir
 

@@ -12,7 +12,13 @@ for TD3) with the one in the working tree, and counts it as the same code when
   `<env>/<algo>[_<variant>]/`, so the same config but for its seed, which selects no code path),
   with these bytes and got the same first episodes, row for row (a refactor changes the file,
   not what it computes); the check records the hashes it verified in
-  `results/verified_code.json`.
+  `results/verified_code.json`, or
+- `minirl check-results --by-equivalence` found that these bytes give, on the machine of the
+  check, the same first episodes as bytes already accepted for the group (a version of the file
+  in git history), both run there under the CPU settings the run recorded: for a run trained
+  without the CPU settings on another CPU, which no rerun reproduces elsewhere. Its entry in
+  `results/verified_code.json` is like the others ("file", "sha256"), plus "method" and
+  "equivalent_to" (the accepted hash) saying how; it is read the same way.
 
 Both are plain SHA-256 comparisons of the whole file. Presets are not in the agent file (they
 are data, src/minirl/presets/<algo>.toml, and every run records all its values in config.json),

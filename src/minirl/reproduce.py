@@ -23,11 +23,28 @@ A run that reproduces has the hash of the agent file that reproduced it recorded
 results/verified_code.json (`minirl.code_identity`): the chapters then count that file as the
 run's code, so a refactor or a new preset does not make them say that their runs came from other
 code. Commit the file after a check.
+
+`--by-equivalence` (asked for, never automatic) verifies a refactor of the agent file on a CPU
+where the run itself cannot be reproduced. For a run trained without the CPU settings on another
+CPU whose rerun differs, when the working tree's agent file is not yet accepted for the run's
+group (`minirl.code_identity`: its recorded hash or one in results/verified_code.json), the
+newest version of the file in git history that is accepted is found, and the run's first N
+episodes are trained again with it, here, with the same CPU settings (a copy of the package with
+that file in it, first on PYTHONPATH of a subprocess, which checks that it imported the copy).
+When its rows and those of the working tree's rerun are identical on every column the old rows
+have, the working tree's bytes are accepted too (transitivity: B_old is the run's code, B_new
+computes what B_old computes), recorded with "method" and "equivalent_to" saying how. Such a run
+is not re-evaluated. A run with no accepted version in git history is refused (exit status 2).
 """
 
+import dataclasses
 import io
+import json
+import os
 import shutil
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 from minirl import algorithms, code_identity, cpu_settings, rundir
@@ -135,14 +152,113 @@ def specs_for(results: Path, env_id: str, algos: list[str], seeds: list[int],
     return specs, verdicts
 
 
-def record_reproduction(results: Path, spec: RunSpec, episodes: int, command: str) -> None:
-    """Note in results/verified_code.json that the agent file of the fresh run reproduced it."""
+def record_reproduction(results: Path, spec: RunSpec, episodes: int, command: str,
+                        **how) -> None:
+    """Note in results/verified_code.json that the agent file of the fresh run reproduced it
+    (`how`: further fields of the entry, e.g. the method of `--by-equivalence`)."""
     fresh = rundir.RunDir(SCRATCH / spec.key).read_config()["provenance"]
     name = code_identity.agent_file(spec.algo)
     code_identity.record_verified(results, spec.key, {
         "file": name, "sha256": fresh["code"][name], "commit": fresh.get("git_commit"),
         "git_dirty": fresh.get("git_dirty"), "episodes": episodes, "checked_utc": now_utc(),
-        "command": command})
+        "command": command, **how})
+
+
+# --- --by-equivalence: a refactor verified against an accepted version, on this CPU ------------
+EQUIVALENCE_SCRATCH = Path("build") / "check-results-equivalence"
+RERUN = "_rerun"  # `python -m minirl.reproduce _rerun ...`: the subprocess of `rerun_with`
+
+
+@dataclasses.dataclass
+class Accepted:
+    """A version of the agent file in git history that a run's group accepts."""
+
+    commit: str
+    sha256: str
+    data: bytes
+
+
+def accepted_version(results: Path, key: str, algo: str) -> Accepted | None:
+    """The newest version of the agent file in git history whose hash the group of run `key`
+    accepts (its recorded hash, or one check-results verified); None when there is none."""
+    run = code_identity.run_code(results / key, results, algo, code_identity.read_verified(results))
+    log = code_identity._git("log", "--format=%H", "--", f"src/minirl/{run.file}")
+    for commit in (log or b"").decode().split():
+        data = code_identity.file_at(commit, run.file)
+        if data is not None and run.accepts(code_identity.sha256(data)):
+            return Accepted(commit, code_identity.sha256(data), data)
+    return None
+
+
+def equivalence_plan(results: Path, specs: list, elsewhere: dict) -> dict[str, Accepted]:
+    """For each run trained elsewhere whose group does not accept the working tree's agent
+    file, the accepted version to compare it with; UserError where git history has none."""
+    verified, plan = code_identity.read_verified(results), {}
+    for spec in specs:
+        if spec.name not in elsewhere:
+            continue
+        run = code_identity.run_code(results / spec.key, results, spec.algo, verified)
+        if run.accepts(code_identity.working_tree_hash(spec.algo)):
+            continue  # already accepted: nothing to verify
+        accepted = accepted_version(results, spec.key, spec.algo)
+        if accepted is None:
+            raise UserError(f"--by-equivalence: {spec.name} has no version of {run.file} in git "
+                            "history that its group accepts (recorded or verified)")
+        plan[spec.name] = accepted
+    return plan
+
+
+def rerun_with(accepted: Accepted, specs: list, scratch: Path) -> str | None:
+    """Rerun `specs` into `scratch` with the agent file's bytes `accepted.data` instead of the
+    working tree's: a copy of the package with that file, first on PYTHONPATH of a subprocess
+    that runs the same sweep as check-results. None when done, else why not (one line)."""
+    name = code_identity.agent_file(specs[0].algo)
+    with tempfile.TemporaryDirectory(prefix="minirl-equivalence-") as tmp:
+        package = Path(tmp) / "src" / "minirl"
+        shutil.copytree(code_identity.PACKAGE, package,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+        (package / name).write_bytes(accepted.data)
+        paths = [str(package.parent), *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
+        environ = {**os.environ, "PYTHONPATH": os.pathsep.join(paths)}
+        request = {"package": str(package), "scratch": str(Path(scratch).resolve()),
+                   "specs": [dataclasses.asdict(spec) for spec in specs]}
+        done = subprocess.run([sys.executable, "-m", "minirl.reproduce", RERUN, json.dumps(request)],
+                              cwd=tmp, env=environ, capture_output=True, text=True)
+    if done.returncode != 0:
+        lines = (done.stderr or done.stdout).strip().splitlines()
+        return lines[-1] if lines else f"exit status {done.returncode}"
+    for spec in specs:  # what the kernels imported, as their runs recorded it
+        ran = rundir.RunDir(Path(scratch) / spec.key).read_config()["provenance"]["code"].get(name)
+        if ran != accepted.sha256:
+            return f"the rerun of {spec.name} ran {name} {str(ran)[:10]}, not {accepted.sha256[:10]}"
+    return None
+
+
+def rerun_main(argv: list[str]) -> int:
+    """The subprocess of `rerun_with`: check that minirl is the copy, then rerun the specs."""
+    import importlib
+
+    request = json.loads(argv[0])
+    package = Path(request["package"]).resolve()
+    specs = [RunSpec(**spec) for spec in request["specs"]]
+    for module in ("minirl", algorithms.MODULES[specs[0].algo]):
+        loaded = Path(importlib.import_module(module).__file__).resolve().parent
+        if loaded != package:
+            print(f"{module} was imported from {loaded}, not from the copy {package}", file=sys.stderr)
+            return 2
+    log = io.StringIO()
+    try:
+        run_sweep(specs, Path(request["scratch"]), out=log)
+    except Exception as exc:  # noqa: BLE001 (reported to the parent in one line)
+        # The run's own error, as the sweep's FAILED line gives it (e.g. an accepted version that
+        # calls a shared module as it was then, which today's package no longer matches).
+        failed = [line.partition("FAILED ")[2].partition(": ")[2]  # after "FAILED <run>: "
+                  for line in log.getvalue().splitlines() if "FAILED " in line]
+        print(log.getvalue(), file=sys.stderr)
+        why = failed[0] if failed else f"{type(exc).__name__}: {exc}".splitlines()[0]
+        print(f"its rerun failed with today's other modules: {why}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def main(argv: list[str]) -> int:
@@ -154,6 +270,12 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--env", default=DEFAULT_ENV_ID, help=f"their environment ({DEFAULT_ENV_ID})")
     parser.add_argument("--variant", help="the runs of a variant: results/ENV/ALGO_VARIANT/ (the "
                         "Hardcore recipe's is `--env BipedalWalkerHardcore-v3 --variant hardcore`)")
+    parser.add_argument("--by-equivalence", action="store_true",
+                        help="(never automatic) for a run trained without the CPU settings on "
+                        "another CPU whose rerun differs, when your agent file is not yet accepted "
+                        "for its group: rerun the newest accepted version of the file from git "
+                        "history here too, and accept your file when both give the same first "
+                        "episodes (recorded as equivalent_to; the run is not re-evaluated)")
     args = parser.parse_args(argv)
     if args.episodes <= 0:
         raise UserError(f"--episodes must be positive, got {args.episodes}")
@@ -167,16 +289,46 @@ def main(argv: list[str]) -> int:
     elsewhere: dict = {}
     specs, verdicts = specs_for(results, args.env, args.algos, parse_seeds(args.seeds), args.episodes,
                                 args.variant, elsewhere)
+    plan = equivalence_plan(results, specs, elsewhere) if args.by_equivalence else {}
     shutil.rmtree(SCRATCH, ignore_errors=True)
+    shutil.rmtree(EQUIVALENCE_SCRATCH, ignore_errors=True)
     log = io.StringIO()  # the sweep's own lines are kept out of the verdict table
     if specs:
         run_sweep(specs, SCRATCH, out=log)
     command = " ".join(["minirl check-results", *argv])
+    compared = {s.name: compare(results / s.key, SCRATCH / s.key, args.episodes) for s in specs}
+    # The accepted versions to rerun: each one once, for every run that compares with it.
+    todo = [s for s in specs if s.name in plan and not compared[s.name].startswith("reproduces")]
+    reruns = {accepted.sha256: rerun_with(accepted, [s for s in todo if plan[s.name] == accepted],
+                                          EQUIVALENCE_SCRATCH / accepted.sha256[:16])
+              for accepted in {plan[s.name].sha256: plan[s.name] for s in todo}.values()}
     for spec in specs:
         committed = rundir.RunDir(results / spec.key).read_config()
-        verdict = compare(results / spec.key, SCRATCH / spec.key, args.episodes)
+        verdict = compared[spec.name]
         if verdict.startswith("reproduces"):
             record_reproduction(results, spec, args.episodes, command)
+        elif spec.name in plan:
+            accepted, (_, cpu) = plan[spec.name], elsewhere[spec.name]
+            why = (f"its rerun {verdict}, as it was trained without the CPU settings on {cpu}, not "
+                   f"this CPU ({cpu_model()}); your {code_identity.agent_file(spec.algo)} and "
+                   f"{accepted.sha256[:10]} (accepted for its group, from commit "
+                   f"{accepted.commit[:10]}), both rerun here")
+            failed = reruns[accepted.sha256]
+            same = None if failed else compare(EQUIVALENCE_SCRATCH / accepted.sha256[:16] / spec.key,
+                                               SCRATCH / spec.key, args.episodes)
+            if failed:
+                verdicts[spec.name] = f"cannot be checked by equivalence: {why}: {failed}"
+            elif same.startswith("reproduces"):
+                record_reproduction(
+                    results, spec, args.episodes, command,
+                    method=f"equivalent to {accepted.sha256} on {cpu_model()}: the same first "
+                           f"{args.episodes} episodes",
+                    equivalent_to=accepted.sha256, equivalent_to_commit=accepted.commit)
+                verdicts[spec.name] = (f"equivalent: {why}, give the same first {args.episodes} "
+                                       f"episodes ({args.episodes} of {args.episodes} rows identical)")
+            else:
+                verdicts[spec.name] = f"not equivalent: {why}: yours {same}"
+            continue
         elif spec.name in elsewhere:
             key, cpu = elsewhere[spec.name]
             committed_mean, again = reevaluate(results / key)
@@ -192,7 +344,7 @@ def main(argv: list[str]) -> int:
     width = max(len(a) for a in verdicts)
     for name, verdict in verdicts.items():
         print(f"{name.ljust(width)}  {verdict}")
-    fine = ("reproduces", "re-evaluates", "no committed run", "not finished")
+    fine = ("reproduces", "re-evaluates", "equivalent", "no committed run", "not finished")
     return 0 if all(v.startswith(fine) for v in verdicts.values()) else 1
 
 
@@ -210,4 +362,4 @@ def _check_env(env_id: str) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(rerun_main(sys.argv[2:]) if sys.argv[1:2] == [RERUN] else main(sys.argv[1:]))
