@@ -29,7 +29,7 @@ help:
 	@echo "  make lint          ruff over the package, tests and chapters"
 	@echo "  make clean         remove build outputs (keeps .venv and runs/)"
 	@echo "Train and reproduce"
-	@echo "  make walk ALGO=td3 [SEED=0]  train the quick preset until it walks (mean return 300), evaluate, render its video"
+	@echo "  make walk ALGO=td3 [SEED=1]  train the quick preset until it walks (mean return 300), evaluate, render its video"
 	@echo "  make sweep         train and evaluate ALGOS x SEEDS into results/ (skips finished runs)"
 	@echo "  make check-results rerun the first 20 episodes of every committed seed 0 and compare"
 	@echo "  make videos        render the committed agents' videos into results/videos/ (commit them)"
@@ -144,8 +144,9 @@ check-results: $(STAMP)
 # Train until it walks: the agent's `quick` preset (src/minirl/presets/$(ALGO).toml) on one seed,
 # stopped once the mean return of the last 50 episodes reaches 300, then 100 evaluation episodes
 # and a video of evaluation episode 0, all in runs/walk/$(ALGO)/seed$(SEED)/. Run it again after
-# a Ctrl-C: it resumes the run, and skips what is done.
-SEED ?= 0
+# a Ctrl-C: it resumes the run, and skips what is done. Seed 1 by default: it repeats a committed
+# quick agent that walked (our seed 0 did not within the 500,000-step cap; SEED=0 shows that one).
+SEED ?= 1
 WALK_RUN = runs/walk/$(ALGO)/seed$(SEED)
 walk: $(STAMP)
 	@case " $(AGENTS) " in *" $(ALGO) "*) ;; *) echo "minirl: error: make walk needs ALGO=NAME, one of: $(AGENTS)" >&2; exit 2;; esac

@@ -4,6 +4,7 @@ parts:
   - caption: Using the repository
     chapters:
       - file: guide
+      - file: chapters/00_ten_minutes
   - caption: The problem
     numbered: true
     chapters:
