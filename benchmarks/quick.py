@@ -35,10 +35,9 @@ from typing import NamedTuple
 
 import pandas as pd
 
+from minirl.book.quick import REPORT, REPORTING_SEEDS
 from minirl.provenance import provenance
 
-REPORT = "report"
-REPORTING_SEEDS = frozenset(range(5))  # the five agents the book reports: seeds 0-4
 TRAINED = ("ddpg", "td3", "sac", "ppo")  # the algorithms that learn (not "random")
 
 
@@ -83,13 +82,13 @@ def committed_settings(root: Path) -> list[Setting]:
             first_runs.setdefault(group, key.path(root))
 
     def wanted(algo, variant):
-        if variant == REPORT or REPORTING_SEEDS <= seeds[(algo, variant)]:
+        if variant == REPORT or set(REPORTING_SEEDS) <= seeds[(algo, variant)]:
             return True
         return "quick" in variant
 
     settings = []
     for algo in TRAINED:
-        if REPORTING_SEEDS <= seeds.get((algo, REPORT), set()) or any(
+        if set(REPORTING_SEEDS) <= seeds.get((algo, REPORT), set()) or any(
                 a == algo and wanted(a, v) for a, v in first_runs):
             settings.append(Setting(algo, REPORT, {}))
         for (a, variant), run in first_runs.items():

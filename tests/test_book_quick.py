@@ -220,3 +220,16 @@ def test_four_runs_against_five_give_a_rank_test_no_smaller_than_2_in_126():
     assert list(table["your steps to walk"].iloc[:4]) == [100, 200, 300, 400]
     _, p = quick.compare_with(_walks([100, 200, 300, None]), ours)
     assert p > 0.05  # one of four never walking is enough to leave it open
+
+
+def test_a_preset_not_timed_itself_gets_the_rate_of_the_setting_it_adopted(tmp_path):
+    """td3's quick preset records tune-quick-ar2 as its adopted setting (presets/td3.toml)."""
+    path = tmp_path / "quick.json"
+    path.write_text(json.dumps({"rows": [
+        {"algo": "td3", "variant": "tune-quick-ar2", "steps_per_s": 318.0},
+        {"algo": "td3", "variant": "tuned", "steps_per_s": 149.0}]}))
+    assert quick.bench_rates(path) == {"tune-quick-ar2": 318.0, "tuned": 149.0, "quick": 318.0}
+    path.write_text(json.dumps({"rows": [
+        {"algo": "td3", "variant": "tune-quick-ar2", "steps_per_s": 318.0},
+        {"algo": "td3", "variant": "quick", "steps_per_s": 320.0}]}))
+    assert quick.bench_rates(path)["quick"] == 320.0  # its own timing wins

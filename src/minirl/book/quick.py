@@ -170,15 +170,27 @@ def verdict(settings: list[Setting], rates: dict[str, float]) -> Setting | None:
 def bench_rates(path: Path = Path("results/bench/quick.json"), algo: str | None = "td3") -> dict:
     """{variant: environment steps per second alone} of `algo` from benchmarks/quick.py's table;
     with algo=None, those of every algorithm, {(algo, variant): steps per second} (variant
-    "report" for the report's settings). Empty while the table has not been written. A relative
-    `path` is relative to the repository, as the results roots are (chapters run in chapters/)."""
+    "report" for the report's settings). A preset whose own agents were not timed trains at the
+    rate of the tuning setting it adopted (its [NAME.tuning] `chosen`, value for value:
+    tests/test_presets.py checks it), so it gets that rate under its own name. Empty while the
+    table has not been written. A relative `path` is relative to the repository, as the results
+    roots are (chapters run in chapters/)."""
+    from minirl import algorithms
+    from minirl.config import preset_records
+
     path = Path(path) if Path(path).is_absolute() else rundir.repo_root() / path
     if not path.is_file():
         return {}
     rows = json.loads(path.read_text())["rows"]
+    rates = {(r["algo"], r["variant"]): float(r["steps_per_s"]) for r in rows}
+    for a in {a for a, _ in rates}:
+        for name, record in preset_records(algorithms.get(a)).items():
+            chosen = record.get("tuning", {}).get("chosen")
+            if (a, chosen) in rates and (a, name) not in rates:
+                rates[(a, name)] = rates[(a, chosen)]
     if algo is None:
-        return {(r["algo"], r["variant"]): float(r["steps_per_s"]) for r in rows}
-    return {r["variant"]: float(r["steps_per_s"]) for r in rows if r["algo"] == algo}
+        return rates
+    return {variant: rate for (a, variant), rate in rates.items() if a == algo}
 
 
 def settings_table(settings: list[Setting], rates: dict[str, float]) -> pd.DataFrame:
