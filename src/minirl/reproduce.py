@@ -178,10 +178,9 @@ class Accepted:
     data: bytes
 
 
-def accepted_version(results: Path, key: str, algo: str) -> Accepted | None:
-    """The newest version of the agent file in git history whose hash the group of run `key`
-    accepts (its recorded hash, or one check-results verified); None when there is none."""
-    run = code_identity.run_code(results / key, results, algo, code_identity.read_verified(results))
+def accepted_version(run: code_identity.RunCode) -> Accepted | None:
+    """The newest version of the agent file in git history whose hash `run`'s group accepts (its
+    recorded hash, or one check-results verified); None when there is none."""
     log = code_identity._git("log", "--format=%H", "--", f"src/minirl/{run.file}")
     for commit in (log or b"").decode().split():
         data = code_identity.file_at(commit, run.file)
@@ -200,7 +199,7 @@ def equivalence_plan(results: Path, specs: list, elsewhere: dict) -> dict[str, A
         run = code_identity.run_code(results / spec.key, results, spec.algo, verified)
         if run.accepts(code_identity.working_tree_hash(spec.algo)):
             continue  # already accepted: nothing to verify
-        accepted = accepted_version(results, spec.key, spec.algo)
+        accepted = accepted_version(run)
         if accepted is None:
             raise UserError(f"--by-equivalence: {spec.name} has no version of {run.file} in git "
                             "history that its group accepts (recorded or verified)")
